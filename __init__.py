@@ -15,8 +15,11 @@ def register():
 
     from . import operators, panels
 
+    from .rendering import repair
+
     panels.register()
     operators.register()
+    repair.register()  # the hands of a file opened while the extension was off
     # ``blender -b -c nimble_render ...`` (the same arguments as rendering/run_cli.py).
     if _cli_handle is None and hasattr(bpy.utils, "register_cli_command"):
         _cli_handle = bpy.utils.register_cli_command("nimble_render", cli_main)
@@ -28,9 +31,12 @@ def unregister():
 
     from . import operators, panels
 
+    from .rendering import repair
+
     if _cli_handle is not None:
         bpy.utils.unregister_cli_command(_cli_handle)
         _cli_handle = None
+    repair.unregister()
     operators.unregister()
     panels.unregister()
 

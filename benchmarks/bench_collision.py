@@ -16,8 +16,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import nimble_addon as na  # noqa: E402
-from nimble_addon import collision  # noqa: E402
+import nimble_addon as na
+from nimble_addon import collision
 
 
 def timed(fn, repeat):

@@ -9,7 +9,7 @@ import zipfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import nimble_addon  # noqa: E402
+import nimble_addon
 
 
 def main(argv):

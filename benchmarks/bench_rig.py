@@ -1,4 +1,4 @@
-"""Rig benchmark: prints the three figures of the add-on issue.
+"""Rig benchmark: prints the rig's speed figures.
 
     .venv/bin/python benchmarks/bench_rig.py [--model PATH] [--repeats N]
 
@@ -103,11 +103,10 @@ def main(argv=None):
 
     import bpy
 
-    params = importlib.import_module(addon.__name__ + ".rig.params")
-    hand = importlib.import_module(addon.__name__ + ".rig.hand")
+    util = importlib.import_module(addon.__name__ + ".rig.util")
     models = importlib.import_module(addon.__name__ + ".rig.models")
 
-    models.clear_cache()
+    models.RIG_DATA.clear()
     t0 = time.perf_counter()
     assert bpy.ops.nimble.add_hand(model_path=path) == {"FINISHED"}
     bpy.context.view_layer.update()
@@ -118,13 +117,13 @@ def main(argv=None):
     warm = time.perf_counter() - t0
     arm = bpy.context.view_layer.objects.active
     # one hand in the scene for the slider figures
-    for other in hand.find_hands(bpy.context.scene):
+    for other in util.find_hands(bpy.context.scene):
         if other != arm:
             for child in list(other.children):
                 bpy.data.objects.remove(child)
             bpy.data.objects.remove(other)
     counts = {t: (len(o.data.vertices), len(o.data.shape_keys.key_blocks) - 1)
-              for t, o in hand.hand_meshes(arm).items()}
+              for t, o in util.hand_meshes(arm).items()}
     rng = np.random.default_rng(0)
     vl = bpy.context.view_layer
 

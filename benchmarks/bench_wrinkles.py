@@ -1,4 +1,4 @@
-"""Seconds per simulated frame of the skin wrinkles (issue 8; goal <= 1 s per frame).
+"""Seconds per simulated frame of the skin wrinkles (goal: at most 1 s per frame).
 
     nice .venv/bin/python benchmarks/bench_wrinkles.py [--frames 24] [--model PATH]
 
@@ -35,6 +35,7 @@ def main(argv=None):
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     wrinkle_demo.load_addon_once()
+    from nimble_hand.rendering import wrinkle_bake as WB
     from nimble_hand.rendering import wrinkles as W
 
     packaged = (ROOT / "nimble_addon" / "data" / "nimble_model.npz").is_file()
@@ -63,7 +64,7 @@ def main(argv=None):
     W.enable_wrinkles(arm, pin_weights=pin, **wrinkle_demo.parse_settings(args.set))
     pin_used = W.compute_pin_weights(arm) if pin is None else pin
     t0 = time.perf_counter()
-    W.bake_wrinkles(arm, 1, args.frames)
+    WB.bake_wrinkles(arm, 1, args.frames)
     dt = time.perf_counter() - t0
     scene.frame_set(args.frames)
     cloth = W.evaluated_co(skin)

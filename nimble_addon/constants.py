@@ -1,6 +1,6 @@
 """Fixed facts of the NIMBLE hand: joint and bone names, the kinematic tree, keypoint order.
 
-Everything here follows ``shared/DESIGN.md``. Indices are 0-based.
+The formulation and frames are in ``docs/NIMBLE.md``. Indices are 0-based.
 """
 
 import numpy as np
@@ -74,7 +74,10 @@ MUSCLE_GROUP_NAMES = (
     "hypothenar",
 )
 
+#: The tissues in the model's vertex order (bone | muscle | skin).
 TISSUES = ("bone", "muscle", "skin")
+#: The same, outermost first: the order the UI, jobs and hand building list them.
+TISSUES_OUTSIDE_IN = ("skin", "muscle", "bone")
 
 N_JOINTS = 25
 N_BONES = 20
@@ -97,6 +100,33 @@ MODEL_TO_BLENDER = np.array(
     ]
 )
 MODEL_TO_BLENDER.setflags(write=False)
+#: The scale of MODEL_TO_BLENDER (Blender metres per model millimetre) and its rotation part.
+MM_TO_BLENDER = float(np.linalg.norm(MODEL_TO_BLENDER[:3, 0]))
+MODEL_TO_BLENDER_ROTATION = MODEL_TO_BLENDER[:3, :3] / MM_TO_BLENDER
+MODEL_TO_BLENDER_ROTATION.setflags(write=False)
+
+
+def model_to_blender(points_mm, matrix_world=None, translate=True, axes=None):
+    """Points (..., 3) in model millimetres -> (..., 3) in Blender metres (MODEL_TO_BLENDER,
+    then ``matrix_world`` (4, 4) when given). ``translate=False`` maps displacements: the
+    linear part only. ``axes`` (3, 3) replaces the rotation part (a left hand's mirrored map,
+    ``rig.side.axes``)."""
+    m = np.array(MODEL_TO_BLENDER, dtype=np.float64)
+    if axes is not None:
+        m[:3, :3] = np.asarray(axes, dtype=np.float64) * MM_TO_BLENDER
+    if matrix_world is not None:
+        m = np.asarray(matrix_world, dtype=np.float64) @ m
+    p = np.asarray(points_mm, dtype=np.float64) @ m[:3, :3].T
+    return p + m[:3, 3] if translate else p
+
+
+def blender_to_model(points_m, axes=None):
+    """Points (..., 3) in Blender metres -> model millimetres (the inverse of
+    ``model_to_blender`` without a world matrix). ``axes`` (3, 3): the side's rotation part, as
+    in ``model_to_blender``; a left hand's points come back to the right hand it mirrors."""
+    rotation = MODEL_TO_BLENDER_ROTATION if axes is None else np.asarray(axes, dtype=np.float64)
+    # the rotation is orthogonal: its inverse is its transpose
+    return np.asarray(points_m, dtype=np.float64) @ rotation / MM_TO_BLENDER
 
 
 def keypoints21(joints):

@@ -3,10 +3,31 @@
 from pathlib import Path
 
 from .formats.official import MODEL_FILE, load_official
-from .formats.packaged import is_packaged_file, load_packaged
+from .formats.packaged import file_stamp, is_packaged_file, load_packaged
 
 #: Where the packaged model ships inside the add-on.
 PACKAGED_MODEL_PATH = Path(__file__).resolve().parent / "data" / "nimble_model.npz"
+
+
+class ModelCache:
+    """``derive(model)`` for each model path, loaded once and loaded again when the file
+    (or folder) changes. ``path`` keys should be resolved, absolute paths."""
+
+    def __init__(self, derive=lambda model: model):
+        self.derive = derive
+        self._entries = {}
+
+    def get(self, path):
+        stamp = file_stamp(path)
+        hit = self._entries.get(path)
+        if hit is not None and hit[0] == stamp:
+            return hit[1]
+        value = self.derive(load_model(path))
+        self._entries[path] = (stamp, value)
+        return value
+
+    def clear(self):
+        self._entries.clear()
 
 
 class ModelNotFoundError(FileNotFoundError):

@@ -23,6 +23,7 @@ vertex that is not on a skin surface triangle (the tetrahedral interior).
 import numpy as np
 
 from .constants import BONE_HEAD_JOINT, BONE_TAIL_JOINT
+from .mesh import edges_of, neighbour_mean, taubin_smooth, vertex_normals
 
 #: Triangles of joints spanning the thumb-index web (purlicue, thenar web).
 WEB_TRIANGLES = ((1, 2, 6), (1, 6, 5))
@@ -45,61 +46,12 @@ PIN_FLOOR = 0.4          # the lowest pin weight: even "free" skin keeps a soft 
 
 # --------------------------------------------------------------------------- mesh helpers
 
-def edges_of(faces):
-    """Unique undirected edges (E, 2) of triangles (F, 3)."""
-    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    e.sort(axis=1)
-    return np.unique(e, axis=0)
-
-
-def _umbrella(values, edges, n):
-    """Mean of the neighbours' values (vertices without neighbours keep their own value).
-
-    values: (n, ...) -> (n, ...)."""
-    vals = np.asarray(values, dtype=np.float64)
-    flat = vals.reshape(n, -1)
-    acc = np.zeros_like(flat)
-    np.add.at(acc, edges[:, 0], flat[edges[:, 1]])
-    np.add.at(acc, edges[:, 1], flat[edges[:, 0]])
-    deg = np.bincount(edges.ravel(), minlength=n).astype(np.float64)
-    out = flat.copy()
-    has = deg > 0
-    out[has] = acc[has] / deg[has, None]
-    return out.reshape(vals.shape)
-
-
-def taubin_smooth(v, faces, iterations=30, lam=0.5, mu=-0.53):
-    """Taubin λ|μ smoothing of a surface (removes folds and noise, keeps the overall shape
-    without the shrinking plain Laplacian smoothing has). v: (N, 3), faces: (F, 3) -> (N, 3)."""
-    v = np.asarray(v, dtype=np.float64)
-    n = len(v)
-    edges = edges_of(faces)
-    out = v.copy()
-    for _ in range(int(iterations)):
-        out = out + lam * (_umbrella(out, edges, n) - out)
-        out = out + mu * (_umbrella(out, edges, n) - out)
-    return out
-
-
-def vertex_normals(v, faces):
-    """Area-weighted unit vertex normals (N, 3) (zero for vertices in no face)."""
-    v = np.asarray(v, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    vn = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(vn, f[:, k], fn)
-    norm = np.linalg.norm(vn, axis=1, keepdims=True)
-    return np.divide(vn, norm, out=np.zeros_like(vn), where=norm > 0)
-
-
 def smooth_scalar(values, faces, iterations=3):
     """A few umbrella-averaging passes of a per-vertex scalar over the surface."""
     vals = np.asarray(values, dtype=np.float64)
     edges = edges_of(faces)
     for _ in range(int(iterations)):
-        vals = 0.5 * vals + 0.5 * _umbrella(vals, edges, len(vals))
+        vals = 0.5 * vals + 0.5 * neighbour_mean(vals, edges, len(vals))
     return vals
 
 

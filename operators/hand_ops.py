@@ -3,6 +3,8 @@
 import bpy
 from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 
+from ..rig.util import active_hand
+
 _TISSUE_ITEMS = (
     ("skin", "Skin", "The skin surface"),
     ("muscle", "Muscles", "The seven muscle groups"),
@@ -15,16 +17,10 @@ _WHAT_ITEMS = (
 )
 
 
-def _active_hand(context):
-    from ..rig.util import hand_of
-
-    return hand_of(context.active_object)
-
-
 class _HandOperator:
     @classmethod
     def poll(cls, context):
-        if _active_hand(context) is None:
+        if active_hand(context) is None:
             cls.poll_message_set("Select a NIMBLE hand (its armature or one of its meshes)")
             return False
         return True
@@ -53,6 +49,11 @@ class NIMBLE_OT_add_hand(bpy.types.Operator):
         options={"ENUM_FLAG"}, default={"skin", "muscle", "bone"},
     )
     name: StringProperty(name="Name", description="Name of the new hand", default="NIMBLE Hand")
+    side: EnumProperty(
+        name="Side", description="Right hand, or its mirror image (bones named <bone>.L)",
+        items=(("RIGHT", "Right", "A right hand"), ("LEFT", "Left", "A left hand")),
+        default="RIGHT",
+    )
 
     def invoke(self, context, event):
         # From the UI an empty path means the preferences' default model (if one is set);
@@ -65,9 +66,12 @@ class NIMBLE_OT_add_hand(bpy.types.Operator):
 
     def execute(self, context):
         from ..rig.hand import add_hand
+        from .progress import Progress
 
         try:
-            arm = add_hand(context, self.model_path, tuple(self.tissues), self.name)
+            with Progress(context, "NIMBLE add hand") as progress:
+                arm = add_hand(context, self.model_path, tuple(self.tissues), self.name,
+                               side=self.side, progress=progress)
         except Exception as exc:  # noqa: BLE001 - report any failure, leave the scene alone
             self.report({"ERROR"}, f"Could not add the NIMBLE hand: {exc}")
             return {"CANCELLED"}
@@ -134,7 +138,7 @@ class NIMBLE_OT_apply_pose(_HandOperator, bpy.types.Operator):
         from ..rig.animation import apply_pose
 
         try:
-            apply_pose(_active_hand(context), self.name)
+            apply_pose(active_hand(context), self.name)
         except Exception as exc:  # noqa: BLE001
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
@@ -157,7 +161,7 @@ class NIMBLE_OT_randomize(_HandOperator, bpy.types.Operator):
     def execute(self, context):
         from ..rig.params import randomize
 
-        randomize(_active_hand(context), (self.what,), self.spread,
+        randomize(active_hand(context), (self.what,), self.spread,
                   None if self.seed < 0 else self.seed)
         return {"FINISHED"}
 
@@ -174,7 +178,7 @@ class NIMBLE_OT_reset(_HandOperator, bpy.types.Operator):
     def execute(self, context):
         from ..rig.params import reset
 
-        reset(_active_hand(context), (self.what,))
+        reset(active_hand(context), (self.what,))
         return {"FINISHED"}
 
 
@@ -188,7 +192,7 @@ class NIMBLE_OT_pose_from_sliders(_HandOperator, bpy.types.Operator):
     def execute(self, context):
         from ..rig.params import on_pose_changed
 
-        on_pose_changed(_active_hand(context))
+        on_pose_changed(active_hand(context))
         return {"FINISHED"}
 
 
@@ -203,7 +207,7 @@ class NIMBLE_OT_keyframe_pose(_HandOperator, bpy.types.Operator):
     def execute(self, context):
         from ..rig.animation import keyframe_pose
 
-        keyframe_pose(_active_hand(context), context.scene.frame_current)
+        keyframe_pose(active_hand(context), context.scene.frame_current)
         return {"FINISHED"}
 
 
@@ -226,7 +230,7 @@ class NIMBLE_OT_animate_presets(_HandOperator, bpy.types.Operator):
     def execute(self, context):
         from ..rig.animation import animate_presets, preset_names
 
-        arm = _active_hand(context)
+        arm = active_hand(context)
         names = [n.strip() for n in self.names.split(",") if n.strip()] or preset_names(arm)
         if not names:
             self.report({"ERROR"}, "This hand's model has no pose library")
@@ -251,7 +255,7 @@ class NIMBLE_OT_bake_slerp(_HandOperator, bpy.types.Operator):
     def execute(self, context):
         from ..rig.animation import bake_slerp
 
-        n = bake_slerp(_active_hand(context))
+        n = bake_slerp(active_hand(context))
         if n == 0:
             self.report({"WARNING"}, "No rotation keys to bake")
             return {"CANCELLED"}

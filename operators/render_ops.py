@@ -2,13 +2,9 @@
 render preset, load an HDRI world, frame the camera, switch skin / x-ray / cutaway."""
 
 import bpy
-from bpy.props import EnumProperty, FloatProperty, StringProperty
+from bpy.props import EnumProperty, StringProperty
 
-
-def _active_hand(context):
-    from ..rig.util import hand_of
-
-    return hand_of(context.active_object)
+from ..rig.util import active_hand, hand_meshes
 
 
 def _settings(context):
@@ -18,7 +14,7 @@ def _settings(context):
 class _HandOperator:
     @classmethod
     def poll(cls, context):
-        if _active_hand(context) is None:
+        if active_hand(context) is None:
             cls.poll_message_set("Select a NIMBLE hand (its armature or one of its meshes)")
             return False
         return True
@@ -48,22 +44,29 @@ class NIMBLE_OT_render_setup(_HandOperator, bpy.types.Operator):
         import numpy as np
 
         from ..rendering import camera, material, presets, world
-        from ..rig.hand import hand_meshes
         from ..rig.models import get_model
 
-        arm = _active_hand(context)
+        arm = active_hand(context)
         s = _settings(context)
+        from .progress import Progress
+
         try:
-            model = get_model(arm.nimble.model_path)
-            meshes = hand_meshes(arm)
-            material.setup_hand_materials(meshes, model, alpha=np.array(arm.nimble.alpha),
-                                          name=arm.name)
-            material.set_view_mode(meshes, s.view_mode, xray_strength=s.xray_strength,
-                                   scene=context.scene)
-            presets.apply_preset(context.scene, s.preset)
-            world.setup_world(context.scene, s.hdri, s.hdri_rotation, s.hdri_strength)
-            camera.frame_hand(context.scene, _skin_points(arm, context), azimuth=s.azimuth,
-                              elevation=s.elevation, focal_mm=s.focal_mm, margin=s.margin)
+            with Progress(context, "NIMBLE render set-up") as progress:
+                progress(0, 4, "materials")
+                model = get_model(arm.nimble.model_path)
+                meshes = hand_meshes(arm)
+                material.setup_hand_materials(meshes, model, alpha=np.array(arm.nimble.alpha),
+                                              name=arm.name)
+                material.set_view_mode(meshes, s.view_mode, xray_strength=s.xray_strength,
+                                       scene=context.scene)
+                progress(1, 4, "preset")
+                presets.apply_preset(context.scene, s.preset)
+                progress(2, 4, "world")
+                world.setup_world(context.scene, s.hdri, s.hdri_rotation, s.hdri_strength)
+                progress(3, 4, "camera")
+                camera.frame_hand(context.scene, _skin_points(arm, context), azimuth=s.azimuth,
+                                  elevation=s.elevation, focal_mm=s.focal_mm, margin=s.margin)
+                progress(4, 4, "done")
         except Exception as exc:  # noqa: BLE001 - report in the UI
             self.report({"ERROR"}, f"render set-up failed: {exc}")
             return {"CANCELLED"}
@@ -129,7 +132,7 @@ class NIMBLE_OT_frame_hand(_HandOperator, bpy.types.Operator):
         from ..rendering import camera
 
         s = _settings(context)
-        arm = _active_hand(context)
+        arm = active_hand(context)
         pts = _skin_points(arm, context)
         if self.direction == "RANDOM":
             camera.frame_hand(context.scene, pts, focal_mm=s.focal_mm, margin=s.margin)
@@ -148,10 +151,9 @@ class NIMBLE_OT_set_view_mode(_HandOperator, bpy.types.Operator):
 
     def execute(self, context):
         from ..rendering import material
-        from ..rig.hand import hand_meshes
 
         s = _settings(context)
-        meshes = hand_meshes(_active_hand(context))
+        meshes = hand_meshes(active_hand(context))
         if material.find_skin_material(meshes.get("skin")) is None:
             self.report({"ERROR"}, "set the hand up for rendering first")
             return {"CANCELLED"}

@@ -4,17 +4,14 @@ import time
 
 import bpy
 
-
-def _active_hand(context):
-    from ..rig.util import hand_of
-
-    return hand_of(context.active_object)
+from ..rendering import wrinkle_bake, wrinkles
+from ..rig.util import active_hand
 
 
 class _WrinkleOperator:
     @classmethod
     def poll(cls, context):
-        arm = _active_hand(context)
+        arm = active_hand(context)
         if arm is None:
             cls.poll_message_set("Select a NIMBLE hand (its armature or one of its meshes)")
             return False
@@ -33,9 +30,7 @@ class NIMBLE_OT_bake_wrinkles(_WrinkleOperator, bpy.types.Operator):
     bl_options = {"REGISTER"}
 
     def execute(self, context):
-        from ..rendering import wrinkles
-
-        arm = _active_hand(context)
+        arm = active_hand(context)
         scene = context.scene
         t0 = time.perf_counter()
         try:
@@ -43,7 +38,11 @@ class NIMBLE_OT_bake_wrinkles(_WrinkleOperator, bpy.types.Operator):
                 arm.nimble.use_wrinkles = True  # its update sets the cloth up
             if not wrinkles.is_enabled(arm):
                 wrinkles.enable_wrinkles(arm)
-            wrinkles.bake_wrinkles(arm, scene.frame_start, scene.frame_end)
+            from .progress import Progress, frame_progress
+
+            with Progress(context, "NIMBLE wrinkles") as progress, \
+                    frame_progress(progress, scene.frame_start, scene.frame_end):
+                wrinkle_bake.bake_wrinkles(arm, scene.frame_start, scene.frame_end)
         except Exception as exc:  # noqa: BLE001 - report, do not raise into the UI
             self.report({"ERROR"}, f"Could not bake the wrinkles: {exc}")
             return {"CANCELLED"}
@@ -62,9 +61,7 @@ class NIMBLE_OT_free_wrinkles(_WrinkleOperator, bpy.types.Operator):
     bl_options = {"REGISTER"}
 
     def execute(self, context):
-        from ..rendering import wrinkles
-
-        wrinkles.free_bake(_active_hand(context))
+        wrinkle_bake.free_bake(active_hand(context))
         return {"FINISHED"}
 
 

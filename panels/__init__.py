@@ -7,7 +7,13 @@ from . import hand_panels, preferences, properties
 from . import wrinkle_panels
 from . import render_panels
 
-_SUBMODULES = (properties, preferences, hand_panels, wrinkle_panels, render_panels)  # e.g. (..., render_panels)
+_SUBMODULES = (
+    properties,
+    preferences,
+    hand_panels,
+    wrinkle_panels,
+    render_panels,
+)  # e.g. (..., render_panels)
 
 classes = tuple(cls for module in _SUBMODULES for cls in module.classes)
 

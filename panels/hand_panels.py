@@ -2,11 +2,8 @@
 
 import bpy
 
-
-def _hand(context):
-    from ..rig.util import hand_of
-
-    return hand_of(context.active_object)
+from ..rig.shape import semantic_names
+from ..rig.util import active_hand
 
 
 class _NimblePanel:
@@ -18,7 +15,7 @@ class _NimblePanel:
 class _HandPanel(_NimblePanel):
     @classmethod
     def poll(cls, context):
-        return _hand(context) is not None
+        return active_hand(context) is not None
 
 
 def _model_error(path):
@@ -38,6 +35,42 @@ def _vector_sliders(layout, props, name, labels, count=None):
         col.prop(props, name, index=i, text=labels(i), slider=True)
 
 
+def _user_poses(layout):
+    from ..rig.pose_library import user_pose_names
+
+    box = layout.box()
+    row = box.row()
+    row.label(text="My Poses")
+    row.operator("nimble.pose_library", text="Save", icon="ADD").action = "SAVE"
+    for n in user_pose_names():
+        row = box.row(align=True)
+        op = row.operator("nimble.pose_library", text=n)
+        op.action, op.name = "APPLY", n
+        op = row.operator("nimble.pose_library", text="", icon="GREASEPENCIL")
+        op.action, op.name = "RENAME", n
+        op = row.operator("nimble.pose_library", text="", icon="X")
+        op.action, op.name = "DELETE", n
+    row = box.row(align=True)
+    row.operator("nimble.import_poses", text="Import", icon="IMPORT")
+    row.operator("nimble.export_poses", text="Export", icon="EXPORT")
+
+
+def _pose_controls(layout, props):
+    from ..nimble_addon.pose_controls import CONTROLS
+
+    col = layout.column(align=True)
+    for i, (_, label, _) in enumerate(CONTROLS):
+        col.prop(props, "pose_controls", index=i, text=label, slider=True)
+
+
+def _component_label(arm, what):
+    """i -> the slider label of component i of θ / β / α (its measured effect, if known)."""
+    from ..rig.labels import component_labels
+
+    labels = component_labels(arm, what)
+    return lambda i: labels[i] if i < len(labels) else f"Component {i + 1}"
+
+
 class VIEW3D_PT_nimble_model(_NimblePanel, bpy.types.Panel):
     bl_label = "Model"
     bl_idname = "VIEW3D_PT_nimble_model"
@@ -48,7 +81,7 @@ class VIEW3D_PT_nimble_model(_NimblePanel, bpy.types.Panel):
         col.operator("nimble.add_hand", text="Add Hand", icon="OUTLINER_OB_ARMATURE")
         col.operator("nimble.add_hand_from_files", text="Add Hand from Authors' Files…",
                      icon="FILE_FOLDER")
-        arm = _hand(context)
+        arm = active_hand(context)
         if arm is None:
             layout.label(text="Select a hand to edit it", icon="INFO")
             return
@@ -79,7 +112,7 @@ class VIEW3D_PT_nimble_pose(_HandPanel, bpy.types.Panel):
         from ..rig.animation import preset_names
 
         layout = self.layout
-        arm = _hand(context)
+        arm = active_hand(context)
         props = arm.nimble
         layout.prop(props, "root_rotation", text="Wrist Rotation")
         names = preset_names(arm)
@@ -88,12 +121,18 @@ class VIEW3D_PT_nimble_pose(_HandPanel, bpy.types.Panel):
             grid = layout.grid_flow(columns=2, align=True)
             for n in names:
                 grid.operator("nimble.apply_pose", text=n.replace("_", " ").title()).name = n
+        _user_poses(layout)
         row = layout.row(align=True)
         row.operator("nimble.randomize", text="Random Pose", icon="MOD_NOISE").what = "pose"
         row.operator("nimble.reset", text="Reset", icon="LOOP_BACK").what = "pose"
         layout.operator("nimble.pose_from_sliders", icon="POSE_HLT")
-        layout.label(text="Pose Components")
-        _vector_sliders(layout, props, "theta", lambda i: f"Component {i + 1}")
+        _pose_controls(layout, props)
+        layout.prop(props, "use_fingertip_ik")
+        layout.prop(props, "show_pose_components",
+                    icon="DISCLOSURE_TRI_DOWN" if props.show_pose_components
+                    else "DISCLOSURE_TRI_RIGHT")
+        if props.show_pose_components:
+            _vector_sliders(layout, props, "theta", _component_label(arm, "theta"))
 
 
 class VIEW3D_PT_nimble_shape(_HandPanel, bpy.types.Panel):
@@ -101,15 +140,12 @@ class VIEW3D_PT_nimble_shape(_HandPanel, bpy.types.Panel):
     bl_idname = "VIEW3D_PT_nimble_shape"
 
     def draw(self, context):
-        from ..rig.params import semantic_info
-
         layout = self.layout
-        props = _hand(context).nimble
-        info = semantic_info(_hand(context))
-        if info is not None:
-            names = info[0]
+        props = active_hand(context).nimble
+        names = semantic_names(active_hand(context))
+        if names:
             col = layout.column(align=True)
-            for i, n in enumerate(names[: len(props.semantic)]):
+            for i, n in enumerate(names):
                 label = n[:-3] if n.endswith("_mm") else n
                 col.prop(props, "semantic", index=i,
                          text=f"{label.replace('_', ' ').capitalize()} (mm)")
@@ -117,7 +153,7 @@ class VIEW3D_PT_nimble_shape(_HandPanel, bpy.types.Panel):
         row.operator("nimble.randomize", text="Random Shape", icon="MOD_NOISE").what = "shape"
         row.operator("nimble.reset", text="Reset", icon="LOOP_BACK").what = "shape"
         layout.label(text="Shape Components")
-        _vector_sliders(layout, props, "beta", lambda i: f"Component {i + 1}")
+        _vector_sliders(layout, props, "beta", _component_label(active_hand(context), "beta"))
 
 
 class VIEW3D_PT_nimble_appearance(_HandPanel, bpy.types.Panel):
@@ -127,12 +163,20 @@ class VIEW3D_PT_nimble_appearance(_HandPanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        props = _hand(context).nimble
+        props = active_hand(context).nimble
         row = layout.row(align=True)
         row.operator("nimble.randomize", text="Random Appearance",
                      icon="MOD_NOISE").what = "appearance"
         row.operator("nimble.reset", text="Reset", icon="LOOP_BACK").what = "appearance"
-        _vector_sliders(layout, props, "alpha", lambda i: f"Component {i + 1}")
+        from ..nimble_addon.appearance_semantic import CONTROLS
+        from ..rig.appearance_controls import regressor_for
+
+        if regressor_for(active_hand(context)) is not None:
+            col = layout.column(align=True)
+            for i, (_, label, _) in enumerate(CONTROLS):
+                col.prop(props, "appearance_controls", index=i, text=label)
+            layout.label(text="Components")
+        _vector_sliders(layout, props, "alpha", _component_label(active_hand(context), "alpha"))
 
 
 class VIEW3D_PT_nimble_animation(_HandPanel, bpy.types.Panel):
@@ -145,6 +189,7 @@ class VIEW3D_PT_nimble_animation(_HandPanel, bpy.types.Panel):
         layout.operator("nimble.keyframe_pose", icon="KEY_HLT")
         layout.operator("nimble.animate_presets", icon="SEQUENCE")
         layout.operator("nimble.bake_slerp", icon="IPO_SINE")
+        layout.operator("nimble.export", icon="EXPORT")
 
 
 classes = (

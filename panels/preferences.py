@@ -1,4 +1,4 @@
-"""The add-on's preferences: the default model path."""
+"""The add-on's preferences: the default model path and a folder of the user's own HDRIs."""
 
 import bpy
 from bpy.props import StringProperty
@@ -17,9 +17,18 @@ class NIMBLE_AP_preferences(bpy.types.AddonPreferences):
         default="",
     )
 
+    hdri_folder: StringProperty(
+        name="HDRI Folder",
+        description="A folder of your own .exr/.hdr environment maps, added to the shipped ones "
+        "(renders and dataset jobs pick among all; the folder is only read)",
+        subtype="DIR_PATH",
+        default="",
+    )
+
     def draw(self, context):
         layout = self.layout
         layout.prop(self, "default_model_path")
+        layout.prop(self, "hdri_folder")
         from ..nimble_addon.loading import PACKAGED_MODEL_PATH
 
         if PACKAGED_MODEL_PATH.is_file():

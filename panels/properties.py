@@ -1,44 +1,71 @@
 """``Object.nimble``: the parameters of a NIMBLE hand, stored on its armature object (saved in
-the .blend). Update callbacks call into ``rig.params``."""
+the .blend). The update callbacks call ``rig.params`` (pose, shape, measurements, correctives,
+collision) and ``rendering`` (the skin material for α, the cloth for wrinkles)."""
 
 import bpy
 from bpy.props import BoolProperty, FloatVectorProperty, StringProperty
 
 from ..nimble_addon.constants import N_APPEARANCE_PCA, N_POSE_PCA, N_SHAPE_PCA
-
-
-def _params():
-    from ..rig import params
-
-    return params
+from ..nimble_addon.pose_controls import N_CONTROLS, VALUE_MAX, VALUE_MIN
+from ..rendering import material as skin_material
+from ..rendering import wrinkles
+from ..rig import params
+from ..rig.util import tag_hand
 
 
 def _pose(self, context):
-    _params().on_pose_changed(self.id_data)
+    params.on_pose_changed(self.id_data)
 
 
 def _shape(self, context):
-    _params().on_shape_changed(self.id_data)
+    params.on_shape_changed(self.id_data)
 
 
 def _alpha(self, context):
-    _params().on_alpha_changed(self.id_data)
+    arm = self.id_data
+    if self.suppress_updates:
+        return
+    try:
+        skin_material.on_alpha_changed(arm)
+    except Exception as exc:  # noqa: BLE001 - an update callback must not raise
+        print(f"NIMBLE: {arm.name}: could not update the skin material: {exc}")
+    from ..rig.appearance_controls import sync_from_alpha
+
+    sync_from_alpha(arm)
+    tag_hand(arm)
 
 
 def _correctives(self, context):
-    _params().on_correctives_changed(self.id_data)
+    params.on_correctives_changed(self.id_data)
 
 
 def _collision(self, context):
-    _params().on_collision_changed(self.id_data)
+    params.on_collision_changed(self.id_data)
 
 
 def _wrinkles(self, context):
-    _params().on_wrinkles_changed(self.id_data)
+    arm = self.id_data
+    try:
+        wrinkles.set_wrinkles(arm, bool(self.use_wrinkles))
+    except Exception as exc:  # noqa: BLE001 - an update callback must not raise
+        print(f"NIMBLE: {arm.name}: could not toggle wrinkles: {exc}")
+    tag_hand(arm)
 
 
 def _semantic(self, context):
-    _params().on_semantic_changed(self.id_data)
+    params.on_semantic_changed(self.id_data)
+
+
+def _appearance_controls(self, context):
+    from ..rig import appearance_controls
+
+    appearance_controls.on_controls_changed(self.id_data)
+
+
+def _ik(self, context):
+    from ..rig import ik
+
+    ik.on_ik_changed(self.id_data)
 
 
 class NimbleHandProperties(bpy.types.PropertyGroup):
@@ -57,6 +84,23 @@ class NimbleHandProperties(bpy.types.PropertyGroup):
         size=N_POSE_PCA, default=(0.0,) * N_POSE_PCA, soft_min=-3.0, soft_max=3.0,
         min=-10.0, max=10.0, step=10, update=_pose,
     )
+    pose_controls: FloatVectorProperty(
+        name="Finger Controls",
+        description="Semantic pose controls (curl, spread, thumb, wrist; 1 = full range), "
+        "added to the pose components' bone rotations",
+        size=N_CONTROLS, default=(0.0,) * N_CONTROLS, min=VALUE_MIN, max=VALUE_MAX,
+        step=5, update=_pose,
+    )
+    show_pose_components: BoolProperty(
+        name="Advanced", description="Show the pose components θ", default=False,
+        options={"SKIP_SAVE"},
+    )
+    use_fingertip_ik: BoolProperty(
+        name="Fingertip IK",
+        description="Fingertip targets and a pole per finger (empties) that move the finger "
+        "bones by inverse kinematics; correctives and skin follow",
+        default=False, update=_ik,
+    )
     root_rotation: FloatVectorProperty(
         name="Wrist Rotation",
         description="Rotation of the whole hand about the wrist (axis-angle, model frame)",
@@ -74,6 +118,12 @@ class NimbleHandProperties(bpy.types.PropertyGroup):
         description="Appearance components α (normalized PCA coefficients of the skin textures)",
         size=N_APPEARANCE_PCA, default=(0.0,) * N_APPEARANCE_PCA, soft_min=-3.0, soft_max=3.0,
         min=-10.0, max=10.0, step=10, update=_alpha,
+    )
+    appearance_controls: FloatVectorProperty(
+        name="Appearance Controls",
+        description="Skin tone (Fitzpatrick type I-VI), age (years) and sex (0 female, 1 male); "
+        "they set α through the appearance population's regression",
+        size=3, default=(3.5, 50.0, 0.5), update=_appearance_controls,
     )
     semantic: FloatVectorProperty(
         name="Measurements",

@@ -7,6 +7,8 @@ from pathlib import Path
 import bpy
 from bpy.props import EnumProperty, FloatProperty, PointerProperty
 
+from ..rig.util import active_hand, hand_meshes
+
 _ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -35,6 +37,21 @@ def _hdri_items():
 # Blender needs the enum strings kept alive: module-level tuples.
 PRESET_ITEMS = _preset_items()
 HDRI_ITEMS = _hdri_items()
+_HDRI_ENUM = []
+
+
+def _hdri_enum(self, context):
+    """The shipped maps, then those of the preferences' HDRI folder."""
+    from ..rendering import world
+
+    items = list(HDRI_ITEMS)
+    try:
+        for name in sorted(world.user_maps(world.preference_dirs())):
+            items.append((name, name, "from the preferences' HDRI folder"))
+    except ValueError:
+        pass
+    _HDRI_ENUM[:] = items
+    return _HDRI_ENUM
 
 
 def _world_update(self, context):
@@ -49,10 +66,8 @@ def _world_update(self, context):
 
 def _view_update(self, context):
     from ..rendering import material
-    from ..rig.hand import hand_meshes
-    from ..rig.util import hand_of
 
-    arm = hand_of(context.active_object)
+    arm = active_hand(context)
     if arm is not None:
         material.set_view_mode(hand_meshes(arm), self.view_mode,
                                xray_strength=self.xray_strength, scene=context.scene)
@@ -60,7 +75,7 @@ def _view_update(self, context):
 
 class NimbleRenderSettings(bpy.types.PropertyGroup):
     preset: EnumProperty(name="Preset", items=PRESET_ITEMS, default=PRESET_ITEMS[0][0])
-    hdri: EnumProperty(name="HDRI", items=HDRI_ITEMS, update=_world_update)
+    hdri: EnumProperty(name="HDRI", items=_hdri_enum, update=_world_update)
     hdri_rotation: FloatProperty(name="Rotation", description="HDRI rotation about z (degrees)",
                                  default=0.0, min=-360.0, max=360.0, update=_world_update)
     hdri_strength: FloatProperty(name="Strength", description="Relative to the map's "

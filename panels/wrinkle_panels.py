@@ -2,7 +2,8 @@
 
 import bpy
 
-from .hand_panels import _hand, _HandPanel
+from ..rig.util import active_hand
+from .hand_panels import _HandPanel
 
 
 class VIEW3D_PT_nimble_wrinkles(_HandPanel, bpy.types.Panel):
@@ -14,7 +15,7 @@ class VIEW3D_PT_nimble_wrinkles(_HandPanel, bpy.types.Panel):
         from ..rendering import wrinkles
 
         layout = self.layout
-        arm = _hand(context)
+        arm = active_hand(context)
         layout.prop(arm.nimble, "use_wrinkles", text="Skin Wrinkles (Cloth)")
         mod = wrinkles.wrinkle_modifier(arm)
         if mod is None:

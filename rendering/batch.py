@@ -8,9 +8,7 @@ next run redoes.
 """
 
 import json
-import os
 import platform
-import sys
 import time
 from pathlib import Path
 
@@ -19,27 +17,66 @@ import numpy as np
 import bpy
 
 from ..nimble_addon import dataset as ds
+from ..nimble_addon import exr_passes
+from ..nimble_addon import ground_truth as gt
+from ..nimble_addon.dataset import sequences as seq
+from ..nimble_addon.distributed import claims as dclaims
+from ..nimble_addon.distributed import workers as dworkers
+from ..nimble_addon.png_io import png_bytes
 from . import camera as rcam
+from . import devices as rdevices
 from . import material as rmat
 from . import presets as rpresets
+from . import wrinkle_bake
 from . import world as rworld
+from . import wrinkles as rwrinkles
 from .scene import HandScene, load_model_for, set_extra_light
 
 #: Object pass_index per tissue (the "tissue_index" pass) and the material pass_index of the
 #: bone parts (1..20; muscles 101..107, skin 200) read by the "bone_index" pass.
 TISSUE_PASS_INDEX = {"skin": 1, "muscle": 2, "bone": 3}
+#: Hand k's objects have pass_index HAND_PASS_STRIDE * k + their tissue's index.
+HAND_PASS_STRIDE = 10
+#: The forearm's object pass_index (rendering/forearm.py), beside the tissues'.
+FOREARM_PASS_INDEX = 4
 
 
-def validate(job_path, out_dir, shard="0/1"):
-    """Everything that can be checked before writing: job, shard, output folder, model.
-    Returns (job, shard tuple, model). Raises ds.JobError (or ModelNotFoundError/ValueError
-    for the model) with a message naming the problem."""
+def validate(job_path, out_dir, shard="0/1", model=None, device=None):
+    """Everything that can be checked before writing: job, shard, output folder, preset,
+    model (``model``: a path that replaces the job's; ``device``: a device that replaces
+    the job's). Returns (job, shard tuple, model). Raises ds.JobError with a message naming
+    the problem."""
     from ..nimble_addon import ModelNotFoundError
 
     shard_t = ds.parse_shard(shard)
-    job = ds.load_job(job_path, presets=rpresets.preset_names(), hdris=rworld.hdri_names())
-    if not rworld.hdri_names() and job.hdris == "all":
-        raise ds.JobError("no HDRI is installed in hdri/")
+    # HDRI names are checked here: the job's own folders add to them.
+    job = ds.load_job(job_path, presets=rpresets.preset_names())
+    if model is not None:
+        job = ds.parse_job(dict(job.to_dict(), model=model), source=f"{job.source} (--model)",
+                           presets=rpresets.preset_names())
+    if device is not None:
+        job = ds.parse_job(dict(job.to_dict(), device=device),
+                           source=f"{job.source} (--device)", presets=rpresets.preset_names())
+    rpresets.load_preset(job.preset)
+    try:
+        names = rworld.hdri_names(hdri_dirs(job))
+    except rworld.HdriError as exc:
+        raise ds.JobError(f"{job.source}: 'hdri_dirs': {exc}") from None
+    if job.hdris != "all":
+        bad = [h for h in job.hdris if h not in names]
+        if bad:
+            raise ds.JobError(f"{job.source}: 'hdris': unknown HDRI(s) {bad}; available: "
+                              f"{names}")
+    if not names:
+        raise ds.JobError("no HDRI is installed in hdri/ or in the job's 'hdri_dirs'")
+    seq.n_frames(job)  # a sequence's pose file is read (and checked) before anything is written
+    effective_capture(job)
+    try:
+        if job.backgrounds and not rworld.backdrop_images(job.backgrounds):
+            raise ds.JobError(f"{job.source}: 'backgrounds': no images in "
+                              f"{list(job.backgrounds)}")
+    except rworld.HdriError as exc:
+        raise ds.JobError(f"{job.source}: 'backgrounds': {exc}") from None
     ds.check_output_dir(out_dir)
     if Path(out_dir).is_dir():
         ds.check_manifest_compatible(out_dir, job)
@@ -50,13 +87,20 @@ def validate(job_path, out_dir, shard="0/1"):
     return job, shard_t, model
 
 
+def hdri_dirs(job):
+    """The job's HDRI folders, then the one set in the preferences."""
+    return list(job.hdri_dirs) + [d for d in rworld.preference_dirs() if d not in job.hdri_dirs]
+
+
+def effective_capture(job):
+    """The capture table: defaults < the preset's ``capture`` < the job's."""
+    data = rpresets.load_preset(job.preset)
+    return job.capture_settings(ds.parse_preset(data, where=data["name"]).capture)
+
+
 def clear_scene(scene):
     for obj in list(scene.objects):
         bpy.data.objects.remove(obj)
-
-
-def render_passes(job):
-    return [p for p in job.passes if p in ds.RENDER_PASSES]
 
 
 def configure_passes(scene, passes):
@@ -92,96 +136,291 @@ def _exr_settings(scene):
 class BatchRenderer:
     """Holds the scene for a job; ``render_sample(index)`` renders and writes one sample."""
 
-    def __init__(self, job, model, out_dir, builder="mesh", log=print):
+    def __init__(self, job, model, out_dir, builder="mesh", log=print, device="cpu",
+                 threads=0):
         self.job = job
         self.out = Path(out_dir)
         self.log = log
         self.scene = bpy.context.scene
+        self.key = (job.digest(), builder, device, threads, id(model))
         clear_scene(self.scene)
         t0 = time.perf_counter()
         preset = rpresets.apply_preset(self.scene, job.preset, resolution=job.resolution,
                                        samples=job.cycles_samples)
         self.preset = preset["name"]
-        configure_passes(self.scene, render_passes(job))
-        self.hdri_names = rworld.hdri_names()
-        self.hand = HandScene(self.scene, model_path=job.model, tissues=job.needed_tissues(),
-                              builder=builder, model=model, collision=job.collision)
-        if job.collision and self.hand.builder == "rig":
-            self.hand.armature.nimble.use_collision = True
-        if job.wrinkles:
-            if self.hand.builder != "rig":
-                raise RuntimeError("'wrinkles' needs the rig builder (the cloth runs on the "
-                                   "rigged skin): run with --builder rig or auto")
-            from . import wrinkles as rwrinkles
+        rdevices.apply(self.scene, device)
+        self.device = device
+        if threads:
+            self.scene.render.threads_mode = "FIXED"
+            self.scene.render.threads = int(threads)
+        configure_passes(self.scene, job.exr_passes())
+        self.hdri_dirs = hdri_dirs(job)
+        self.hdri_kinds = rworld.hdri_kinds(self.hdri_dirs)
+        self.hdri_names = sorted(self.hdri_kinds)
+        self.capture = effective_capture(job)
+        self.backgrounds = rworld.backdrop_images(job.backgrounds)
+        from ..nimble_addon.pose_limits import PoseSource
 
-            rwrinkles.enable_with_collision(self.hand.armature)  # baked before each render
-        for tissue, obj in self.hand.meshes.items():
-            obj.pass_index = TISSUE_PASS_INDEX[tissue]
-        self.hand.set_view(job.view)
+        self.poses = PoseSource(model, job.pose_source, job.pose_noise, job.pose_file or None,
+                                job.pose_check)
+        if self.poses.unchecked_reason:
+            log(f"nimble batch: note: {self.poses.unchecked_reason}")
+        self.model = model
+        self.hands = [self._new_hand(k, builder) for k in range(job.hands)]
+        self.hand = self.hands[0]
         rcam.ensure_camera(self.scene)
         self.setup_seconds = time.perf_counter() - t0
 
-    def render_sample(self, index):
-        """Render sample ``index``; returns (total seconds, Cycles seconds)."""
+    def _new_hand(self, k, builder):
+        """Hand k of the image; its objects' pass_index is 10 k + the tissue's index."""
+        job = self.job
+        hand = HandScene(self.scene, model_path=job.model, tissues=job.needed_tissues(),
+                         builder=builder, model=self.model, collision=job.collision,
+                         name="NIMBLE Hand" if k == 0 else f"NIMBLE Hand {k + 1}",
+                         forearm_mm=job.forearm_mm)
+        if job.collision and hand.builder == "rig":
+            hand.armature.nimble.use_collision = True
+        if job.wrinkles:
+            if hand.builder != "rig":
+                raise RuntimeError("'wrinkles' needs the rig builder (the cloth runs on the "
+                                   "rigged skin): run with --builder rig or auto")
+            rwrinkles.enable_with_collision(hand.armature)  # baked before each render
+        for tissue, obj in hand.meshes.items():
+            obj.pass_index = HAND_PASS_STRIDE * k + TISSUE_PASS_INDEX[tissue]
+        if hand.forearm is not None:
+            hand.forearm.obj.pass_index = HAND_PASS_STRIDE * k + FOREARM_PASS_INDEX
+        hand.set_view(job.view)
+        return hand
+
+    def alive(self):
+        """Whether this renderer's scene and objects still exist (for reuse between runs)."""
+        try:
+            return self.scene == bpy.context.scene and all(
+                o.name in self.scene.objects for h in self.hands for o in h.meshes.values())
+        except ReferenceError:
+            return False
+
+    _trajectories = (None, None)
+
+    def trajectories(self, s):
+        """Per hand (frames, 20, 3) pose axis-angles of sequence sample ``s`` (cached)."""
+        if self._trajectories[0] != s["index"]:
+            self._trajectories = (s["index"], [
+                seq.trajectory_pose_aa(self.job, self.model, s, k, h)
+                for k, h in enumerate(s["hands"])])
+        return self._trajectories[1]
+
+    def _sequence_points(self, s):
+        """World skin points of every hand over all frames (the camera frames them all)."""
+        pts = []
+        for hand, h, poses in zip(self.hands, s["hands"], self.trajectories(s)):
+            out = self.model.forward(pose_aa=poses, beta=h["beta"], side=h["side"])
+            surf = np.asarray(self.model.skin_v_surface_mask, dtype=bool)
+            m2w = gt.model_to_world(hand.matrix_world())
+            pts.append(gt.transform(out.skin_v[:, surf].reshape(-1, 3), m2w))
+        return np.concatenate(pts)
+
+    def _sequence_start_joints(self, s):
+        """World joints (25, 3) of the first hand at frame 0 (one camera per sequence)."""
+        h = s["hands"][0]
+        out = self.model.forward(pose_aa=self.trajectories(s)[0][0], beta=h["beta"],
+                                 side=h["side"])
+        return gt.transform(out.joints[0], gt.model_to_world(self.hand.matrix_world()))
+
+    def _pose_hands(self, s, frame=None):
+        """Side, parameters and place of every hand of sample ``s`` (at ``frame`` of a
+        sequence)."""
+        poses = self.trajectories(s) if frame is not None else [None] * len(self.hands)
+        for hand, h, traj in zip(self.hands, s["hands"], poses):
+            was = hand.side
+            hand.set_side(h["side"])
+            if hand.side != was and hand.builder == "rig":
+                for tissue, obj in hand.meshes.items():  # a new armature and meshes
+                    obj.pass_index = HAND_PASS_STRIDE * self.hands.index(hand) \
+                        + TISSUE_PASS_INDEX[tissue]
+                if self.job.wrinkles:
+                    from . import wrinkles as rwrinkles
+
+                    rwrinkles.enable_with_collision(hand.armature)
+            if traj is None:
+                hand.set_params(theta=h["theta"], beta=h["beta"], alpha=h["alpha"],
+                                root_rotation=h["root_rotation"], pose_aa=h.get("pose_aa"))
+            else:
+                hand.set_params(pose_aa=traj[frame], beta=h["beta"], alpha=h["alpha"],
+                                root_rotation=h["root_rotation"])
+            hand.set_offset(h["offset"])
+
+    def render_sample(self, index, frame=None, claim=None):
+        """Render sample ``index`` (``frame`` of it for a sequence); returns (total seconds,
+        Cycles seconds). On any failure the sample's temporaries are removed (its finished
+        files stay: without the JSON, written last, the sample is incomplete and the next run
+        redoes it). With a ``claim`` (nimble_addon.distributed.claims.Claim) it is renewed
+        before rendering, and the annotation is written only while it is held (else
+        ClaimLost)."""
+        sid = ds.sample_id(self.job, index)
+        if frame is not None:
+            sid = seq.frame_id(sid, frame)
+        self._claim = claim
+        try:
+            return (self._render_sample(index) if frame is None
+                    else self._render_sample(index, frame))
+        except BaseException:
+            ds.remove_stale_temps(self.out, sid)
+            raise
+        finally:
+            self._claim = None
+
+    _claim = None
+
+    def _render_sample(self, index, frame=None):
+        claim = self._claim
         t0 = time.perf_counter()
         job, scene = self.job, self.scene
-        s = ds.draw_sample(job, index, self.hdri_names)
+        s = ds.draw_sample(job, index, self.hdri_names, self.hdri_kinds, self.poses,
+                           self.capture, len(self.backgrounds))
+        sample_id = s["id"]
+        if frame is not None:
+            s = dict(s, id=seq.frame_id(sample_id, frame))
         sid = s["id"]
-        ds.remove_stale_temps(self.out, sid)
-        self.hand.set_params(theta=s["theta"], beta=s["beta"], alpha=s["alpha"],
-                             root_rotation=s["root_rotation"])
+        self._pose_hands(s, frame)
         if job.view == "cutaway":
-            self.hand.set_view("cutaway")
-        rworld.setup_world(scene, s["hdri"], s["hdri_rotation"], s["hdri_strength"])
-        pts = self.hand.skin_points_world()
+            for hand in self.hands:
+                hand.set_view("cutaway")
+        cap = s["capture"] or {}
+        rworld.setup_world(scene, s["hdri"], s["hdri_rotation"], s["hdri_strength"],
+                           white_balance=cap.get("white_balance", 0.0),
+                           gain_error=cap.get("white_balance_error"), dirs=self.hdri_dirs)
+        pts = (np.concatenate([hand.skin_points_world() for hand in self.hands])
+               if frame is None else self._sequence_points(s))
         centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
         set_extra_light(scene, s["light"], target=centre)
         c = s["camera"]
         direction = ds.clear_of_forearm(ds.direction_from_angles(c["azimuth"], c["elevation"]),
-                                        self.hand.joints_world(), job.forearm_clearance_deg)
+                                        self.hand.joints_world() if frame is None
+                                        else self._sequence_start_joints(s),
+                                        job.forearm_clearance_deg)
         rcam.frame_hand(scene, pts, direction=direction, roll_deg=c["roll"],
                         focal_mm=c["focal_mm"], margin=c["margin"])
+        cam_origin = np.array(scene.camera.matrix_world)[:3, 3]
+        kp3 = self.hand.joints_world()[list(ds.KEYPOINT21_FROM_JOINT25)]
+        from . import occluders as rocc
+
+        occ_objs = rocc.place(scene, s["occluders"], kp3, cam_origin, pts)
+        rcam.set_depth_of_field(scene, cap.get("dof"), centre)
+        moving = [o for h in self.hands
+                  for o in ([h.armature] if h.armature is not None else h.meshes.values())]
+        rcam.set_motion_blur(scene, moving, cap.get("motion_blur"),
+                             float(np.linalg.norm(np.ptp(pts, axis=0))))
         scene.cycles.seed = s["seed"] % (2 ** 31)
+        t_render = time.perf_counter()
+        exposure = None
+        if s["exposure"] is not None:
+            from . import exposure as rexp
+            from .scene import LIGHT_NAME
+
+            exposure, kept = rexp.meter(scene, self.out / f"{sid}.exposure.exr", s["exposure"],
+                                        job.exposure_settings(), LIGHT_NAME, occ_objs)
+            if len(kept) < len(occ_objs):  # they hid too much of the hand
+                s["occluders"] = s["occluders"][:len(kept)]
+                for o in occ_objs[len(kept):]:
+                    bpy.data.objects.remove(o)
+                occ_objs = kept
+        meter_s = time.perf_counter() - t_render
+        bg = s["background"]
+        if bg is not None:
+            # The photo's mid-grey lands where the meter put the hand's grey card.
+            key = s["exposure"]["key"] if s["exposure"] else 0.18
+            bg = dict(bg, path=str(self.backgrounds[bg["image"]]),
+                      strength=bg["brightness"] * key / 0.18)
+            s["background"] = {**bg, "file": bg["path"]}
+        rworld.set_backdrop(scene, bg)
         exr_tmp = None
-        passes = render_passes(job)
-        if passes:  # the EXR holds every enabled pass: Blender writes it while rendering
+        passes = job.exr_passes()
+        # The EXR holds every enabled pass (Blender writes it while rendering); with exposure
+        # metering it is always written (Combined + Object Index) to measure the hand.
+        measure = exposure is not None
+        if measure:
+            scene.view_layers[0].use_pass_object_index = True
+        if passes or measure:
             exr_tmp = ds.temp_path(self.out / f"{sid}.exr")
             _exr_settings(scene)
             scene.render.filepath = str(exr_tmp)
             scene.render.use_file_extension = False
-        from . import wrinkles as rwrinkles
-
-        rwrinkles.bake_before_render(scene)  # no-op unless a hand has wrinkles on
-        t_render = time.perf_counter()
+        wrinkle_bake.bake_before_render(scene)  # no-op unless a hand has wrinkles on
+        if claim is not None and not claim.renew():
+            raise ClaimLost(sid)
+        t_final = time.perf_counter()
         try:
-            bpy.ops.render.render(write_still=bool(passes))
+            bpy.ops.render.render(write_still=exr_tmp is not None)
         except BaseException:
             if exr_tmp is not None:
                 exr_tmp.unlink(missing_ok=True)
             raise
-        render_s = time.perf_counter() - t_render
+        render_s = time.perf_counter() - t_final + meter_s
+        if measure:
+            lum, n_px = rexp.read_hand_luminance(exr_tmp)
+            exposure["hand_luminance"] = round(lum, 6)
+            exposure["hand_pixels"] = n_px
+            if not passes:
+                exr_tmp.unlink(missing_ok=True)
+            scene.view_layers[0].use_pass_object_index = "tissue_index" in passes
         K, w2c = rcam.camera_matrices(scene)
         r = scene.render
         size = (int(r.resolution_x * r.resolution_percentage / 100),
                 int(r.resolution_y * r.resolution_percentage / 100))
         files = {}
         png = self.out / f"{sid}.png"
-        ds.atomic_write_with(png, lambda p: _save_png(scene, p))
+        if cap.get("noise") or cap.get("jpeg_quality"):
+            from . import capture_post
+
+            ds.atomic_write_with(png, lambda p: capture_post.save(scene, p, cap, _save_png))
+        else:
+            ds.atomic_write_with(png, lambda p: _save_png(scene, p))
         files[png.name] = ds.file_record(png)
         if passes:
             exr = self.out / f"{sid}.exr"
             if not exr_tmp.is_file() or exr_tmp.stat().st_size == 0:
                 raise OSError(f"{exr}: Blender wrote no EXR")
+            if bpy.app.version < (5, 0, 0):  # Blender 4.x: the same layout as 5.x
+                exr_passes.to_pass_parts(exr_tmp)
             ds.finish_temp(exr_tmp, exr)
             files[exr.name] = ds.file_record(exr)
         if "amodal" in job.passes:
             masks = self.out / f"{sid}.masks.exr"
-            ds.atomic_write_with(masks, lambda p: self._write_amodal(p, size))
+            ds.atomic_write_with(masks, lambda p: self._write_amodal(p, size, sid))
             files[masks.name] = ds.file_record(masks)
-        kp3 = self.hand.joints_world()[list(ds.KEYPOINT21_FROM_JOINT25)]
-        vis, d_surf = self.hand.keypoint_visibility(np.array(scene.camera.matrix_world)[:3, 3],
-                                                    kp3)
+        records, hand_ids = gt.annotate_hands(
+            self.model, [(h.output, h.matrix_world()) for h in self.hands], K, w2c, size)
+        for rec, h in zip(records, s["hands"]):
+            rec.update({k: h[k] for k in ("theta", "beta", "alpha", "root_rotation", "offset",
+                                          "person")})
+            rec["object_pass_index"] = {t: HAND_PASS_STRIDE * rec["hand_index"] + i
+                                        for t, i in TISSUE_PASS_INDEX.items()}
+            if frame is not None:
+                rec["pose_aa"] = self.trajectories(s)[rec["hand_index"]][frame]
+        hand_png = self.out / f"{sid}.hands.png"
+        ds.atomic_write_bytes(hand_png, png_bytes(hand_ids))
+        files[hand_png.name] = ds.file_record(hand_png)
+        for rec in records:  # keypoints behind an occluder are hidden (COCO 1)
+            hidden = rocc.blocked(occ_objs, cam_origin, rec["keypoints_3d"])
+            rec["keypoints_visibility"] = [1 if b and v == 2 else v for v, b in
+                                           zip(rec["keypoints_visibility"], hidden)]
+        first = records[0]
+        kp3 = np.asarray(first["keypoints_3d"])
+        vis, d_surf = self.hand.keypoint_visibility(cam_origin, kp3)
+        vis = vis & ~rocc.blocked(occ_objs, cam_origin, kp3)
+        s["exposure"] = exposure
         ann = ds.annotation(s, self.hand.joints_world(), K, w2c, size, extra={
+            # the first hand's keypoints at the top level, in the dataset convention; every
+            # hand (with its own side, boxes, poses, ...) in "hands"
+            **ds.first_hand_keys(first),
+            "hands": records,
+            "hand_mask": {"file": hand_png.name,
+                          "values": "0 = no hand, k + 1 = hand k (front-most)"},
+            "ground_truth_version": gt.GROUND_TRUTH_VERSION,
+            "sequence": None if frame is None else {
+                "sample_id": sample_id, "frame": int(frame), "frames": seq.n_frames(job),
+                "trajectory": "pose_file" if job.pose_file else job.trajectory},
             "keypoints_visible": vis.tolist(),
             "keypoints_surface_distance": d_surf.round(6).tolist(),
             "preset": self.preset,
@@ -191,23 +430,29 @@ class BatchRenderer:
                 "file": f"{sid}.exr" if passes else None,
                 "layers": passes,
                 "masks_file": f"{sid}.masks.exr" if "amodal" in job.passes else None,
-                "tissue_index": TISSUE_PASS_INDEX,
+                "tissue_index": ({**TISSUE_PASS_INDEX, "forearm": FOREARM_PASS_INDEX}
+                                 if self.hand.forearm is not None else TISSUE_PASS_INDEX),
+                "tissue_index_per_hand": f"{HAND_PASS_STRIDE} * hand index + tissue index",
+                "occluder_index": 9,
                 "bone_index": "material pass index: bone part + 1 (1..20); muscle group "
-                              "101..107; skin 200",
+                              "101..107; skin 200; forearm 210",
             },
             "job_digest": job.digest(),
             "render_seconds": round(render_s, 4),
         })
         ann["files"] = files
+        if claim is not None and not claim.held():
+            raise ClaimLost(sid)  # another worker took it over: its copy is the one kept
         ds.atomic_write_json(self.out / f"{sid}.json", ann)
         return time.perf_counter() - t0, render_s + self._amodal_seconds
 
     _amodal_seconds = 0.0
 
-    def _write_amodal(self, path, size):
-        """Render each tissue alone (1 sample, no denoising, no bounces) for its index pass
-        and write the masks as one EXR (UINT channels): ``skin`` (0/1), ``muscle_group``
-        (0 = none, 1..7), ``bone_part`` (0 = none, 1..20). Counted as Cycles time."""
+    def _write_amodal(self, path, size, sid):
+        """Render each tissue of each hand alone (1 sample, no denoising, no bounces) for its
+        index pass and write the masks as one EXR (UINT channels): ``skin`` (0/1),
+        ``muscle_group`` (0 = none, 1..7), ``bone_part`` (0 = none, 1..20) for hand 0, and
+        ``hand<k>.skin`` etc. for hand k >= 1. Counted as Cycles time."""
         import OpenEXR
 
         scene, vl = self.scene, self.scene.view_layers[0]
@@ -217,53 +462,104 @@ class BatchRenderer:
         saved_vl = {k: getattr(vl, k) for k in ("use_pass_z", "use_pass_normal",
                                                "use_pass_object_index",
                                                "use_pass_material_index")}
-        hidden = {t: o.hide_render for t, o in self.hand.meshes.items()}
-        mat = self.hand.skin_material
-        view = mat.get("nimble_view", "skin") if mat is not None else "skin"
+        every = [o for h in self.hands for o in h.meshes.values()]
+        # the forearms stay hidden: the masks are the hands' tissues alone
+        every += [h.forearm.obj for h in self.hands if h.forearm is not None]
+        hidden = [o.hide_render for o in every]
+        views = [h.skin_material.get("nimble_view", "skin") if h.skin_material is not None
+                 else "skin" for h in self.hands]
         w, h = size
-        masks = {"skin": np.zeros((h, w), np.uint32), "muscle_group": np.zeros((h, w), np.uint32),
-                 "bone_part": np.zeros((h, w), np.uint32)}
+        masks = {}
         t0 = time.perf_counter()
         try:
             c.samples, c.use_denoising, c.max_bounces = 1, False, 0
             c.transparent_max_bounces, c.use_adaptive_sampling = 0, False
             vl.use_pass_z = vl.use_pass_normal = vl.use_pass_object_index = False
             vl.use_pass_material_index = True
-            if view != "skin":
-                self.hand.set_view("skin")
+            for hand, view in zip(self.hands, views):
+                if view != "skin":
+                    hand.set_view("skin")
             _exr_settings(scene)
             scene.render.use_file_extension = False
-            for tissue, obj in self.hand.meshes.items():
-                for t, o in self.hand.meshes.items():
-                    o.hide_render = t != tissue
-                tmp = ds.temp_path(Path(path).with_suffix(f".{tissue}.exr"))
-                try:
-                    scene.render.filepath = str(tmp)
-                    bpy.ops.render.render(write_still=True)
-                    with OpenEXR.File(str(tmp), separate_channels=True) as f:
-                        part = next(p for p in f.parts if p.name().endswith("Material Index"))
-                        idx = np.rint(next(iter(part.channels.values())).pixels).astype(np.int64)
-                finally:
-                    tmp.unlink(missing_ok=True)
-                if tissue == "skin":
-                    masks["skin"] = (idx == rmat.SKIN_PASS_INDEX).astype(np.uint32)
-                elif tissue == "muscle":
-                    masks["muscle_group"] = np.where(idx > 100, idx - 100, 0).astype(np.uint32)
-                else:
-                    masks["bone_part"] = np.where((idx >= 1) & (idx <= 20), idx, 0).astype(
-                        np.uint32)
+            for k, hand in enumerate(self.hands):
+                layer = f"hand{k}." if k else ""
+                for name in ("skin", "muscle_group", "bone_part"):
+                    masks[layer + name] = np.zeros((h, w), np.uint32)
+                for tissue, obj in hand.meshes.items():
+                    for o in every:
+                        o.hide_render = o is not obj
+                    tmp = ds.temp_path(self.out / f"{sid}.masks.{tissue}{k or ''}.exr")
+                    try:
+                        scene.render.filepath = str(tmp)
+                        bpy.ops.render.render(write_still=True)
+                        if bpy.app.version < (5, 0, 0):
+                            exr_passes.to_pass_parts(tmp)
+                        with OpenEXR.File(str(tmp), separate_channels=True) as f:
+                            part = next(p for p in f.parts
+                                        if p.name().endswith("Material Index"))
+                            idx = np.rint(next(iter(part.channels.values())).pixels).astype(
+                                np.int64)
+                    finally:
+                        tmp.unlink(missing_ok=True)
+                    if tissue == "skin":
+                        masks[layer + "skin"] = (idx == rmat.SKIN_PASS_INDEX).astype(np.uint32)
+                    elif tissue == "muscle":
+                        masks[layer + "muscle_group"] = np.where(idx > 100, idx - 100,
+                                                                 0).astype(np.uint32)
+                    else:
+                        masks[layer + "bone_part"] = np.where((idx >= 1) & (idx <= 20), idx,
+                                                              0).astype(np.uint32)
         finally:
             for k, v in saved.items():
                 setattr(c, k, v)
             for k, v in saved_vl.items():
                 setattr(vl, k, v)
-            for t, o in self.hand.meshes.items():
-                o.hide_render = hidden[t]
-            if view != "skin":
-                self.hand.set_view(view)
+            for o, was in zip(every, hidden):
+                o.hide_render = was
+            for hand, view in zip(self.hands, views):
+                if view != "skin":
+                    hand.set_view(view)
         self._amodal_seconds = time.perf_counter() - t0
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
         OpenEXR.File(header, masks).write(str(path))
+
+
+class ClaimLost(RuntimeError):
+    """Another worker took over this sample's claim (after the lease ran out)."""
+
+
+#: The last BatchRenderer (its scene): a worker process that runs several chunks of one job
+#: (the Ray runner) pays the set-up once.
+_last_renderer = None
+
+
+def renderer_for(job, model, out, builder, log, device, threads):
+    """A BatchRenderer for this job, reusing the last one when it renders the same job with
+    the same settings and its scene is intact."""
+    global _last_renderer
+    r = _last_renderer
+    if r is not None and r.key == (job.digest(), builder, device, threads, id(model)) \
+            and r.alive():
+        r.out, r.log, r.setup_seconds = Path(out), log, 0.0
+        return r
+    _last_renderer = None
+    _last_renderer = BatchRenderer(job, model, out, builder=builder, log=log, device=device,
+                                   threads=threads)
+    return _last_renderer
+
+
+def write_manifest(out, job, shard, ids, stats, status=None, others_running=False):
+    """Write this shard's manifest under its own claim (workers share it); the status is
+    read from disk unless given ("running" instead of "incomplete" while ``others_running``
+    workers hold samples)."""
+    with dclaims.claim_blocking(out, ds.manifest_name(shard)):
+        dworkers.remove_temps_of(out, Path(ds.manifest_name(shard)).stem)
+        status = status or dworkers.status_on_disk(out, job.digest(), ids)
+        if status == "incomplete" and others_running:
+            status = "running"
+        ds.atomic_write_json(out / ds.manifest_name(shard),
+                             manifest(job, shard, ids, status, stats))
+    return status
 
 
 def manifest(job, shard, ids, status, stats):
@@ -290,12 +586,17 @@ def manifest(job, shard, ids, status, stats):
 
 
 def run_batch(job_path, out_dir, shard="0/1", only=None, force=False, builder=None,
-              log=None, dry_run=False):
-    """Render a job (see docs/RENDERING.md). Returns a stats dict. Raises ds.JobError for
-    invalid input (before anything is written). ``builder`` None: plain meshes, or the rig
-    when the job asks for wrinkles."""
+              log=None, dry_run=False, model=None, device=None, threads=0,
+              write_manifests=True):
+    """Render a job (see docs/RENDERING.md). Returns a stats dict (with ``rendered_ids``).
+    Raises ds.JobError for invalid input (before anything is written). ``builder`` None:
+    plain meshes, or the rig when the job asks for wrinkles; ``model``: a model path
+    replacing the job's; ``device``: a ``devices.DEVICE_CHOICES`` name overriding the job's.
+    Each sample is rendered under a claim, so several processes can share one folder;
+    ``write_manifests`` False leaves the manifest to the caller (the Ray runner's last
+    task)."""
     log = log or (lambda msg: print(msg, flush=True))
-    job, shard_t, model = validate(job_path, out_dir, shard)
+    job, shard_t, model = validate(job_path, out_dir, shard, model=model, device=device)
     if builder is None:
         builder = "rig" if job.wrinkles else "mesh"
     if job.wrinkles and builder == "mesh":
@@ -309,45 +610,145 @@ def run_batch(job_path, out_dir, shard="0/1", only=None, force=False, builder=No
         if bad:
             raise ds.JobError(f"--only: not sample ids of this job: {bad}")
         indices = [known[w] for w in sorted(wanted)]
-    ids = [ds.sample_id(job, i) for i in indices]
+    n_frames = seq.n_frames(job)
+
+    def unit_ids(i):  # a still's id, or a sequence sample's frame ids
+        sid = ds.sample_id(job, i)
+        return [sid] if job.kind == "still" else [seq.frame_id(sid, f) for f in range(n_frames)]
+
+    ids = [u for i in indices for u in unit_ids(i)]
     out = Path(out_dir)
     if dry_run:
         for i in indices:
-            s = ds.draw_sample(job, i, rworld.hdri_names())
+            s = ds.draw_sample(job, i, rworld.hdri_names(hdri_dirs(job)))
             log(json.dumps(ds.to_jsonable({k: s[k] for k in ("id", "seed", "hdri")})))
         return {"planned": len(indices)}
-    todo = [i for i in indices
-            if force or not (out.is_dir() and ds.sample_complete(out, ds.sample_id(job, i)))]
-    out.mkdir(parents=True, exist_ok=True)
-    mname = ds.manifest_name(shard_t)
-    stats = {"planned": len(indices), "skipped": len(indices) - len(todo), "rendered": 0,
-             "failed": 0, "setup_seconds": 0.0, "render_seconds": 0.0, "wall_seconds": 0.0}
-    ds.atomic_write_json(out / mname, manifest(job, shard_t, ids, "running", stats))
-    log(f"nimble batch: {len(indices)} sample(s) in shard {shard_t[0]}/{shard_t[1]}, "
-        f"{stats['skipped']} already complete, {len(todo)} to render -> {out}")
+    try:
+        backend = rdevices.resolve(job.device, log=log)
+    except rdevices.DeviceError as exc:
+        raise ds.JobError(str(exc)) from None
+    digest = job.digest()
+    units = [(i, None if job.kind == "still" else f, uid)
+             for i in indices for f, uid in enumerate(unit_ids(i))]
+    states = {uid: ("incomplete" if not out.is_dir() else ds.sample_state(out, uid, digest))
+              for _, _, uid in units}
+    foreign = [uid for uid, st in states.items() if st == "foreign"]
+    if foreign and not force:
+        raise ds.JobError(f"--out {out}: holds sample(s) of a different job "
+                          f"({', '.join(foreign[:5])}{' ...' if len(foreign) > 5 else ''}: "
+                          f"another job digest than {digest}); use another folder, or --force "
+                          "to replace them")
+    todo = [u for u in units if force or states[u[2]] != "complete"]
+    stats = {"planned": len(ids), "skipped": len(ids) - len(todo), "rendered": 0,
+             "failed": 0, "held_elsewhere": 0, "setup_seconds": 0.0, "render_seconds": 0.0,
+             "wall_seconds": 0.0, "device": backend}
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        # The samples to render are cleaned under their claims; here the others' leftovers
+        # of dead runs on this host (by the writer's pid in the name).
+        temps = ds.temp_names(out)
+        pending = {uid for _, _, uid in todo}
+        for sid in ids:
+            if sid not in pending:
+                ds.remove_stale_temps(out, sid, temps)
+                dclaims.remove_if_stale(out, sid)  # a worker killed after writing it
+        if write_manifests:
+            write_manifest(out, job, shard_t, ids, stats, status="running")
+    except OSError as exc:
+        raise ds.OutputError(f"--out {out}: cannot write ({exc.strerror or exc})") from None
+    log(f"nimble batch: {len(ids)} sample(s) in shard {shard_t[0]}/{shard_t[1]}, "
+        f"{stats['skipped']} already complete, {len(todo)} to render on {backend} -> {out}")
     t_start = time.perf_counter()
-    if todo:
-        renderer = BatchRenderer(job, model, out, builder=builder, log=log)
-        stats["setup_seconds"] = round(renderer.setup_seconds, 4)
-        done_s = 0.0
-        for k, i in enumerate(todo, 1):
-            sid = ds.sample_id(job, i)
-            try:
-                dt, rs = renderer.render_sample(i)
-            except Exception as exc:  # noqa: BLE001 - report, keep going, fail at the end
-                stats["failed"] += 1
-                log(f"[{k}/{len(todo)}] {sid}: FAILED: {type(exc).__name__}: {exc}")
-                continue
-            stats["rendered"] += 1
-            stats["render_seconds"] += rs
-            done_s += dt
-            eta = done_s / k * (len(todo) - k)
-            log(f"[{k}/{len(todo)}] {sid}: {dt:.2f} s (Cycles {rs:.2f} s) | elapsed "
-                f"{ds.format_eta(time.perf_counter() - t_start)} | ETA {ds.format_eta(eta)}")
+    rendered = []
+    stopped = _render_all(job, model, out, (builder, log, backend, threads), todo, stats,
+                          rendered, force, t_start) if todo else None
+    renderer = _last_renderer
+    if todo and renderer is not None and renderer.key[0] == job.digest():
+        stats["pose_draws"] = renderer.poses.draws
+        stats["pose_rejection_rate"] = round(renderer.poses.rejection_rate, 4)
     stats["wall_seconds"] = round(time.perf_counter() - t_start, 4)
     stats["render_seconds"] = round(stats["render_seconds"], 4)
-    status = "complete" if stats["failed"] == 0 else "incomplete"
-    ds.atomic_write_json(out / mname, manifest(job, shard_t, ids, status, stats))
+    status = dworkers.status_on_disk(out, job.digest(), ids)
+    if write_manifests:
+        try:
+            # Workers still holding samples rewrite it when they finish.
+            status = write_manifest(out, job, shard_t, ids, stats, others_running=bool(
+                stats["held_elsewhere"] and not stats["failed"] and stopped is None))
+        except OSError as exc:
+            stopped = stopped or ds.OutputError(f"{out / ds.manifest_name(shard_t)}: cannot "
+                                                f"write the manifest ({exc.strerror or exc})")
+    if stopped is not None:
+        raise ds.OutputError(f"{stopped}; stopped after rendering {stats['rendered']} "
+                             f"sample(s): the folder stays resumable (run the same command "
+                             "again once it can be written)")
     log(f"nimble batch: {status}: rendered {stats['rendered']}, skipped {stats['skipped']}, "
-        f"failed {stats['failed']} in {stats['wall_seconds']:.1f} s")
-    return stats
+        f"held by other workers {stats['held_elsewhere']}, failed {stats['failed']} in "
+        f"{stats['wall_seconds']:.1f} s"
+        + (f"; poses rejected: {stats['pose_rejection_rate']:.0%} of {stats['pose_draws']} "
+           "draws" if stats.get("pose_draws") else ""))
+    return dict(stats, status=status, rendered_ids=rendered)
+
+
+def _render_all(job, model, out, settings, todo, stats, rendered, force, t_start):
+    """Render the samples ``todo`` ((index, frame or None, id) each) in order, each under
+    its claim (a sample another worker
+    holds is skipped), counting into ``stats`` and ``rendered``. The renderer is made (or
+    reused) at the first sample to render. A failing sample is reported and skipped; a write
+    failure that the next sample would hit too (full or read-only disk) stops the loop:
+    returns that OutputError (None when all were tried)."""
+    builder, log, backend, threads = settings
+    digest = job.digest()
+    renderer = None
+    done_s = 0.0
+    for k, (i, frame, sid) in enumerate(todo, 1):  # frame: None for a still
+        claim = dclaims.try_claim(out, sid)
+        if claim is None:
+            stats["held_elsewhere"] += 1
+            log(f"[{k}/{len(todo)}] {sid}: claimed by another worker")
+            continue
+        try:
+            if not force and ds.sample_complete(out, sid, digest):  # finished meanwhile
+                stats["skipped"] += 1
+                continue
+            dworkers.remove_temps_of(out, sid)
+            if renderer is None:
+                renderer = renderer_for(job, model, out, builder, log, backend, threads)
+                stats["setup_seconds"] = round(renderer.setup_seconds, 4)
+            dt, rs = renderer.render_sample(i, frame=frame, claim=claim)
+        except ClaimLost:
+            stats["held_elsewhere"] += 1
+            log(f"[{k}/{len(todo)}] {sid}: taken over by another worker; skipped")
+            continue
+        except Exception as exc:  # noqa: BLE001 - report, keep going, fail at the end
+            stats["failed"] += 1
+            log(f"[{k}/{len(todo)}] {sid}: FAILED: {type(exc).__name__}: {exc}")
+            if ds.is_fatal_write_error(exc):
+                return ds.OutputError(f"{sid}: cannot write ({exc.strerror or exc})")
+            try:
+                ds.probe_writable(out)
+            except ds.OutputError as probe:
+                return probe
+            continue
+        finally:
+            claim.release()
+        stats["rendered"] += 1
+        stats["render_seconds"] += rs
+        rendered.append(sid)
+        done_s += dt
+        eta = done_s / len(rendered) * (len(todo) - k)
+        log(f"[{k}/{len(todo)}] {sid}: {dt:.2f} s (Cycles {rs:.2f} s) | elapsed "
+            f"{ds.format_eta(time.perf_counter() - t_start)} | ETA {ds.format_eta(eta)}")
+    return None
+
+
+def finish_manifest(job_path, out_dir, shard="0/1"):
+    """Write the manifest of a shard whose samples other processes rendered (the status from
+    disk); returns it."""
+    job, shard_t, _ = validate(job_path, out_dir, shard)
+    ids = [ds.sample_id(job, i) for i in ds.shard_indices(job.indices(), shard_t)]
+    if job.kind != "still":  # a sequence's units are its frames
+        ids = [seq.frame_id(sid, f) for sid in ids for f in range(seq.n_frames(job))]
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_manifest(out, job, shard_t, ids, {"planned": len(ids)})
+    return json.loads((out / ds.manifest_name(shard_t)).read_text())

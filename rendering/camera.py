@@ -73,3 +73,48 @@ def frame_hand(scene, points, direction=None, azimuth=None, elevation=None, roll
     d.clip_start = max(1e-4, 0.1 * (dist - extent))
     d.clip_end = 10 * (dist + extent)
     return cam
+
+
+def set_depth_of_field(scene, dof, focus_point, cam=None):
+    """Depth of field focused on ``focus_point`` (3,) world metres with ``dof["f_stop"]``;
+    ``dof=None`` turns it off."""
+    cam = cam or ensure_camera(scene)
+    d = cam.data.dof
+    if not dof:
+        d.use_dof = False
+        return cam
+    d.use_dof = True
+    d.focus_object = None
+    origin = np.array(cam.matrix_world)[:3, 3]
+    forward = -np.array(cam.matrix_world)[:3, 2]
+    d.focus_distance = float(max((np.asarray(focus_point) - origin) @ forward, 1e-3))
+    d.aperture_fstop = float(dof["f_stop"])
+    return cam
+
+
+def set_motion_blur(scene, objects, motion, size):
+    """Motion blur of moving ``objects``: ``motion`` = {"travel": fraction of ``size`` (m),
+    "direction": (3,)} over a shutter of one frame centred on the current frame (keyframed
+    locations one frame before and after, so the current frame is the rest position).
+    ``motion=None`` turns it off and removes the keyframes."""
+    frame = scene.frame_current
+    for obj in objects:  # only the keyframes set here (a rig's drivers stay)
+        if obj.get("nimble_motion") and obj.animation_data is not None:
+            act = obj.animation_data.action
+            obj.animation_data.action = None
+            if act is not None and act.users == 0:
+                bpy.data.actions.remove(act)
+            del obj["nimble_motion"]
+    if not motion:
+        scene.render.use_motion_blur = False
+        return
+    scene.render.use_motion_blur = True
+    scene.render.motion_blur_shutter = 1.0
+    step = np.asarray(motion["direction"], dtype=np.float64) * motion["travel"] * size
+    for obj in objects:
+        base = np.array(obj.location)
+        for df in (-1, 1):
+            obj.location = (base + df * step).tolist()
+            obj.keyframe_insert("location", frame=frame + df)
+        obj.location = base.tolist()  # the interpolation is symmetric: frame = the rest
+        obj["nimble_motion"] = True

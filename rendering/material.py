@@ -3,17 +3,18 @@ x-ray / cutaway views. See docs/RENDERING.md.
 
 Skin (one material per hand, ``mat["nimble_skin"] = True``):
 
-- Each PCA map m in (diffuse, normal, spec) is two images: ``<hand> m mean`` (the full-size mean,
-  static, 8-bit) and ``<hand> m delta`` (Σ_k basis_k std_k α_k at the basis' resolution, rewritten with
-  numpy when α changes). Both are Non-Color float images with Linear interpolation and EXTEND
-  edges, so Blender's sampler does exactly ``model.upsample_bilinear``; a Mix (Add, clamped)
-  node forms ``clip(mean + upsample(delta), 0, 1)`` = ``model.textures(alpha)``.
+- Each PCA map m in (diffuse, normal, spec) is two images: ``<hand> m mean`` (the full-size
+  mean, static, 8-bit) and ``<hand> m delta`` (Σ_k basis_k std_k α_k at the basis' resolution,
+  rewritten with numpy when α changes). Both are Non-Color float images with Linear interpolation
+  and EXTEND edges, so Blender's sampler does exactly ``model.upsample_bilinear``; a Mix (Add,
+  clamped) node forms ``clip(mean + upsample(delta), 0, 1)`` = ``model.textures(alpha)``.
 - Base Color <- the diffuse sum, decoded from sRGB to linear by the node group
   ``NIMBLE sRGB to Linear`` (the map holds sRGB-encoded values; decoding after the sum is exact,
   which tagging the mean image as sRGB would not be).
 - Normal <- Normal Map (tangent space, the skin UV map) <- the normal sum (Non-Color).
 - Specular IOR Level <- spec x ``spec_gain``; Roughness <- a Map Range of spec
-  (spec 0 -> 0.6, 1 -> 0.3): shinier where the map says so.
+  (spec 0 -> 0.6, 1 -> 0.2): shinier where the map says so (nail plates ~0.22, oily
+  fingertips ~0.4, dry dorsum ~0.5).
 - Subsurface: random walk (skin), weight 1, IOR 1.4; radius per channel is the measured
   reduced mean free path 1 / (σa + σs') of Jensen et al. 2001 ("A Practical Model for Subsurface
   Light Transport", SIGGRAPH 2001, measured skin1: σs' = (0.74, 0.88, 1.01) /mm,
@@ -25,20 +26,26 @@ Skin (one material per hand, ``mat["nimble_skin"] = True``):
   (everything on the +z side of the "NIMBLE Cut Plane" empty is cut away).
 """
 
-import math
 import time
 
 import numpy as np
 
 import bpy
 
-from ..nimble_addon.constants import MUSCLE_GROUP_NAMES, N_APPEARANCE_PCA, TEXTURE_MAPS
+from ..nimble_addon.colour import skin_mean_free_path_mm, srgb_to_linear
+from ..nimble_addon.constants import (
+    MM_TO_BLENDER,
+    MUSCLE_GROUP_NAMES,
+    N_APPEARANCE_PCA,
+    TEXTURE_MAPS,
+)
+from ..nimble_addon.texture_pixels import delta_pixels, rgba_basis, to_blender_pixels
+from ..rig import hand
+from ..rig.models import get_model
+from ..rig.nodes import new_node as _node
+from ..rig.util import hand_meshes
 
-# Jensen et al. 2001, Figure 5 (measured skin1), per R, G, B in 1/mm.
-SKIN1_SIGMA_S_PRIME = (0.74, 0.88, 1.01)
-SKIN1_SIGMA_A = (0.032, 0.17, 0.48)
 SKIN_IOR = 1.4
-MM_TO_SCENE = 0.001  # the hand is built in metres
 FALLBACK_SKIN_SRGB = (0.80, 0.60, 0.50)  # when the model has no appearance space
 CUT_PLANE_NAME = "NIMBLE Cut Plane"
 
@@ -47,27 +54,7 @@ VIEW_MODES = ("skin", "xray", "cutaway")
 SKIN_PASS_INDEX = 200
 
 
-def skin_mean_free_path_mm(sigma_s_prime=SKIN1_SIGMA_S_PRIME, sigma_a=SKIN1_SIGMA_A):
-    """Per-channel reduced mean free path 1 / (σs' + σa) in mm."""
-    return tuple(1.0 / (s + a) for s, a in zip(sigma_s_prime, sigma_a))
-
-
-def srgb_to_linear(c):
-    c = np.asarray(c, dtype=np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
 # --------------------------------------------------------------------------- node helpers
-def _node(nt, kind, name=None, location=(0, 0), **props):
-    n = nt.nodes.new(kind)
-    if name:
-        n.name = n.label = name
-    n.location = location
-    for k, v in props.items():
-        setattr(n, k, v)
-    return n
-
-
 def _mix_add(nt, a_socket, b_socket, name, location):
     mix = _node(nt, "ShaderNodeMix", name, location, data_type="RGBA", blend_type="ADD",
                 clamp_result=True)
@@ -117,15 +104,6 @@ def srgb_to_linear_group():
 
 
 # --------------------------------------------------------------------------- PCA images
-def _to_blender_pixels(rgb):
-    """(h, w, 3) top-row-first -> flat RGBA float32, bottom row first (Blender's order)."""
-    h, w, _ = rgb.shape
-    out = np.empty((h, w, 4), dtype=np.float32)
-    out[..., :3] = rgb[::-1]
-    out[..., 3] = 1.0
-    return out.ravel()
-
-
 def _float_image(name, width, height, float_buffer=True):
     img = bpy.data.images.get(name)
     if img is not None and (tuple(img.size) != (width, height)
@@ -136,58 +114,6 @@ def _float_image(name, width, height, float_buffer=True):
         img = bpy.data.images.new(name, width, height, alpha=False, float_buffer=float_buffer)
     img.colorspace_settings.name = "Non-Color"
     return img
-
-
-#: Bases up to this many texels per image are cached as float32 RGBA (K * texels * 16 bytes,
-#: 10 MB for 10 components at 256^2); bigger ones (e.g. the authors' 1024^2) are cached at a
-#: 2x2-box-filtered half resolution for interactive α updates ("preview"), and evaluated at
-#: full resolution (slow, ~0.5 s) only when an exact map is asked for (renders).
-RGBA_CACHE_MAX_TEXELS = 512 * 512
-
-
-def _rgba_layout(basis):
-    """(K, h, w, 3) top-row-first -> (K, h*w*4) float32, rows bottom-up, A = 0."""
-    k, h, w, _ = basis.shape
-    b = np.zeros((k, h, w, 4), dtype=np.float32)
-    b[..., :3] = basis[:, ::-1]
-    return b.reshape(k, -1)
-
-
-def _rgba_basis(space):
-    """(resolution (h, w), (K, h*w*4) float32 basis in Blender's pixel layout), cached on the
-    space object; α -> delta pixels is then one matrix product."""
-    cached = getattr(space, "_nimble_rgba_basis", None)
-    if cached is not None:
-        return cached
-    basis = space.basis[:N_APPEARANCE_PCA]
-    k, h, w, _ = basis.shape
-    if h * w > RGBA_CACHE_MAX_TEXELS and h % 2 == 0 and w % 2 == 0:
-        small = np.zeros((k, h // 2, w // 2, 3), dtype=np.float32)
-        for dy in (0, 1):
-            for dx in (0, 1):
-                small += basis[:, dy::2, dx::2].astype(np.float32)
-        basis = small / 4.0
-    cached = ((basis.shape[1], basis.shape[2]), _rgba_layout(basis))
-    try:
-        space._nimble_rgba_basis = cached
-    except AttributeError:
-        pass
-    return cached
-
-
-def _delta_pixels(space, coeffs, exact):
-    """(resolution (h, w), flat RGBA pixels) of Σ_k basis_k std_k α_k."""
-    n = len(coeffs)
-    k, h, w, _ = space.basis[:n].shape
-    (ch, cw), rgba = _rgba_basis(space)
-    if (ch, cw) == (h, w) or not exact:
-        px = coeffs @ rgba[:n]
-        px[3::4] = 1.0
-        return (ch, cw), px
-    acc = np.zeros(h * w * 3, dtype=np.float32)
-    for i in range(n):  # one component at a time: no full float32 copy of the basis
-        acc += coeffs[i] * space.basis[i].reshape(-1).astype(np.float32)
-    return (h, w), _to_blender_pixels(acc.reshape(h, w, 3))
 
 
 def texture_images(model, prefix, pack=True):
@@ -201,11 +127,11 @@ def texture_images(model, prefix, pack=True):
         # 8-bit is what texture maps usually are, and a quarter of the memory Cycles would
         # load per render; the delta (signed, small) stays float.
         mean = _float_image(f"{prefix} {m} mean", W, H, float_buffer=False)
-        mean.pixels.foreach_set(_to_blender_pixels(np.asarray(space.mean, dtype=np.float32)))
+        mean.pixels.foreach_set(to_blender_pixels(np.asarray(space.mean, dtype=np.float32)))
         mean.update()
         if pack:
             mean.pack()
-        (h, w), _ = _rgba_basis(space)
+        (h, w), _ = rgba_basis(space)
         delta = _float_image(f"{prefix} {m} delta", w, h)
         delta.pixels.foreach_set(np.zeros(h * w * 4, dtype=np.float32))
         delta.update()
@@ -225,7 +151,7 @@ def update_alpha_images(model, delta_images, alpha, exact=False):
         space = model.textures_space[m]
         n = min(len(alpha), space.basis.shape[0], N_APPEARANCE_PCA)
         coeffs = (alpha[:n] * space.std[:n]).astype(np.float32)
-        (h, w), px = _delta_pixels(space, coeffs, exact)
+        (h, w), px = delta_pixels(space, coeffs, exact)
         if tuple(img.size) != (w, h):
             img.scale(w, h)
         img.pixels.foreach_set(px)
@@ -250,7 +176,7 @@ def build_skin_material(model, name, uv_map="UVMap", alpha=None, mat=None, pack=
     bsdf.inputs["IOR"].default_value = SKIN_IOR
     bsdf.inputs["Subsurface Weight"].default_value = 1.0
     bsdf.inputs["Subsurface Radius"].default_value = skin_mean_free_path_mm()
-    bsdf.inputs["Subsurface Scale"].default_value = MM_TO_SCENE
+    bsdf.inputs["Subsurface Scale"].default_value = MM_TO_BLENDER
     bsdf.inputs["Subsurface IOR"].default_value = SKIN_IOR
     bsdf.inputs["Roughness"].default_value = 0.45
     bsdf.inputs["Specular IOR Level"].default_value = 0.5
@@ -288,7 +214,7 @@ def build_skin_material(model, name, uv_map="UVMap", alpha=None, mat=None, pack=
         rough = _node(nt, "ShaderNodeMapRange", "spec roughness", (150, -600))
         nt.links.new(spec_bw.outputs[0], rough.inputs["Value"])
         rough.inputs["To Min"].default_value = 0.6
-        rough.inputs["To Max"].default_value = 0.3
+        rough.inputs["To Max"].default_value = 0.2
         nt.links.new(rough.outputs["Result"], bsdf.inputs["Roughness"])
         update_alpha_images(model, {m: images[m][1] for m in TEXTURE_MAPS}, alpha)
     else:
@@ -375,7 +301,7 @@ def _tissue_bsdf(mat, srgb, roughness, specular, ss_weight, ss_radius_mm, pass_i
     bsdf.subsurface_method = "RANDOM_WALK"
     bsdf.inputs["Subsurface Weight"].default_value = ss_weight
     bsdf.inputs["Subsurface Radius"].default_value = ss_radius_mm
-    bsdf.inputs["Subsurface Scale"].default_value = MM_TO_SCENE
+    bsdf.inputs["Subsurface Scale"].default_value = MM_TO_BLENDER
     mat.diffuse_color = lin
     mat.pass_index = pass_index
     return mat
@@ -448,11 +374,8 @@ def find_skin_material(skin_obj):
 
 
 def on_alpha_changed(armature):
-    """The rig's α update hook: rewrite the hand's skin maps for ``armature.nimble.alpha``.
+    """The α property's update: rewrite the hand's skin maps for ``armature.nimble.alpha``.
     If the skin still has the rig's plain viewport material, the PCA skin is built first."""
-    from ..rig.hand import hand_meshes
-    from ..rig.models import get_model
-
     meshes = hand_meshes(armature)
     skin = meshes.get("skin")
     if skin is None:
@@ -514,8 +437,6 @@ def make_maps_exact(scene):
         arm = obj.parent
         if arm is None or not hasattr(arm, "nimble"):
             continue
-        from ..rig.models import get_model
-
         set_skin_alpha(mat, get_model(arm.nimble.model_path),
                        np.asarray(arm.nimble.alpha, dtype=np.float64), exact=True)
 
@@ -539,8 +460,6 @@ def refresh_all_skins():
         mat = find_skin_material(obj)
         if not skin_delta_images(mat):
             continue
-        from ..rig.models import get_model
-
         arm = obj.parent
         set_skin_alpha(mat, get_model(arm.nimble.model_path),
                        np.asarray(arm.nimble.alpha, dtype=np.float64))
@@ -556,7 +475,25 @@ def _load_post(*_args):
         print(f"NIMBLE: could not restore the skin maps: {exc}")
 
 
-_HANDLERS = (("render_pre", _render_pre), ("load_post", _load_post))
+@bpy.app.handlers.persistent
+def _save_pre(*_args):
+    """Pack the skins' mean maps into the file (add_hand leaves them unpacked: packing costs
+    time and is needed only to save)."""
+    try:
+        for mat in bpy.data.materials:
+            if mat.get("nimble_skin") and mat.node_tree is not None:
+                pack_skin_images(mat)
+    except Exception as exc:  # noqa: BLE001 - never block a save
+        print(f"NIMBLE: could not pack the skin maps: {exc}")
+
+
+def texture_rig_skin(skin_obj, model, name):
+    """``rig.hand``'s skin hook: the PCA skin on a new rig hand at once, its mean maps left
+    unpacked (packing costs time; ``_save_pre`` packs them when the file is saved)."""
+    setup_hand_materials({"skin": skin_obj}, model, name=name, pack=False)
+
+
+_HANDLERS = (("render_pre", _render_pre), ("load_post", _load_post), ("save_pre", _save_pre))
 
 
 def register_handlers():
@@ -564,6 +501,8 @@ def register_handlers():
         handlers = getattr(bpy.app.handlers, kind)
         if fn not in handlers:
             handlers.append(fn)
+    if texture_rig_skin not in hand.SKIN_MATERIAL_HOOKS:
+        hand.SKIN_MATERIAL_HOOKS.append(texture_rig_skin)
 
 
 def unregister_handlers():
@@ -573,3 +512,5 @@ def unregister_handlers():
             if getattr(h, "__name__", "") == fn.__name__ and \
                     getattr(h, "__module__", "") == __name__:
                 handlers.remove(h)
+    hand.SKIN_MATERIAL_HOOKS[:] = [h for h in hand.SKIN_MATERIAL_HOOKS
+                                   if getattr(h, "__name__", "") != texture_rig_skin.__name__]

@@ -2,18 +2,22 @@
 resolution, light paths and colour management, applied to a scene.
 
 A preset file holds ``resolution`` [W, H] and tables named after the scene structs they set:
-``render`` (scene.render), ``cycles`` (scene.cycles), ``view_settings``, ``display_settings``.
-Reading needs no bpy; ``apply_preset`` does.
+``render`` (scene.render), ``cycles`` (scene.cycles), ``view_settings``, ``display_settings``;
+and optionally ``capture``, the camera effects of a batch (``nimble_addon.capture``; a job's
+``capture`` table overrides them key by key).
+Reading checks the file with ``nimble_addon.dataset.Preset`` (the job's rules for the
+resolution, samples and capture) and needs no bpy; ``apply_preset`` does.
 """
 
-import json
 from pathlib import Path
+
+from ..nimble_addon import dataset as ds
 
 PRESET_DIR = Path(__file__).resolve().parents[1] / "render_presets"
 _SECTIONS = ("render", "cycles", "view_settings", "display_settings")
 
 
-class PresetError(ValueError):
+class PresetError(ds.JobError):
     pass
 
 
@@ -33,16 +37,10 @@ def load_preset(name_or_path):
     elif not p.is_file():
         raise PresetError(f"{p}: preset file not found")
     try:
-        data = json.loads(p.read_text())
-    except (OSError, ValueError) as exc:
-        raise PresetError(f"{p}: not a valid preset ({exc})") from None
-    unknown = set(data) - set(_SECTIONS) - {"name", "description", "resolution"}
-    if unknown:
-        raise PresetError(f"{p}: unknown preset key(s) {sorted(unknown)}")
-    res = data.get("resolution")
-    if res is not None and not (isinstance(res, list) and len(res) == 2
-                                and all(isinstance(x, int) and x > 0 for x in res)):
-        raise PresetError(f"{p}: 'resolution': expected [W, H] positive integers, got {res!r}")
+        data = ds.read_table(p, "preset file")
+        ds.parse_preset(data, where=p)
+    except ds.JobError as exc:
+        raise PresetError(str(exc)) from None
     data.setdefault("name", p.stem)
     return data
 

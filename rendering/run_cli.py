@@ -36,5 +36,21 @@ def main(argv):
     return load_extension().cli_main(argv)
 
 
+def exit_process(code=0):
+    """End the process with ``code``. The Blender 4.x ``bpy`` module can crash in its own
+    clean-up at interpreter exit once add-on classes are registered ("Not freed memory
+    blocks", then SIGSEGV), which would replace the exit code; there the process ends at once
+    after flushing the output."""
+    import os
+
+    bpy = sys.modules.get("bpy")
+    version = getattr(getattr(bpy, "app", None), "version", (5, 0, 0))
+    if tuple(version) < (5, 0, 0) and not getattr(bpy.app, "binary_path", ""):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(int(code or 0))
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main(list(sys.argv)))
+    exit_process(main(list(sys.argv)))

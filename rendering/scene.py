@@ -16,74 +16,43 @@ import numpy as np
 
 import bpy
 
-from ..nimble_addon import MODEL_TO_BLENDER
-from ..nimble_addon.constants import N_APPEARANCE_PCA, N_POSE_PCA, N_SHAPE_PCA
+from ..nimble_addon.armature import part_labels
+from ..nimble_addon.colour import kelvin_rgb
+from ..nimble_addon.constants import (
+    N_APPEARANCE_PCA,
+    N_POSE_PCA,
+    N_SHAPE_PCA,
+    TISSUES_OUTSIDE_IN,
+    model_to_blender,
+)
+from ..nimble_addon.mesh import planar_uv
+from ..rig.hand import add_hand
+from ..rig.models import get_model
+from ..rig.params import set_hand_params
+from ..rig.pose import set_pose_aa
+from ..rig.util import hand_meshes
 from . import material as rmat
 
-TISSUES = ("skin", "muscle", "bone")
+TISSUES = TISSUES_OUTSIDE_IN
 LIGHT_NAME = "NIMBLE Light"
 
 
-def _to_world(points_mm, matrix_world=None):
-    m = np.asarray(MODEL_TO_BLENDER, dtype=np.float64)
-    if matrix_world is not None:
-        m = np.asarray(matrix_world, dtype=np.float64) @ m
-    p = np.asarray(points_mm, dtype=np.float64)
-    return p @ m[:3, :3].T + m[:3, 3]
-
-
 def rig_available():
-    try:
-        from ..rig import hand  # noqa: F401
-        from ..rig import params  # noqa: F401
-    except Exception:  # noqa: BLE001 - any import problem means: no rig
-        return False
+    """Whether hands can be rigged: the add-on's properties are registered."""
     return hasattr(bpy.types.Object, "nimble")
 
 
 def load_model_for(path=""):
-    """The model for ``path`` ("" = packaged), through the rig's cache when it exists."""
-    try:
-        from ..rig.models import get_model
-
-        return get_model(path)
-    except ImportError:
-        from ..nimble_addon import load_model
-
-        return load_model(path or None)
-
-
-def simple_uv(points):
-    """A planar UV projection (N, 2) of points (N, 3) onto their two widest axes (for models
-    without UVs, e.g. the toy model)."""
-    p = np.asarray(points, dtype=np.float64)
-    ext = np.ptp(p, axis=0)
-    a, b = np.argsort(ext)[::-1][:2]
-    lo = p.min(axis=0)
-    return np.stack([(p[:, a] - lo[a]) / max(ext[a], 1e-9),
-                     (p[:, b] - lo[b]) / max(ext[b], 1e-9)], axis=-1)
-
-
-def part_labels(model, tissue):
-    """Per-vertex bone part (0..19) / muscle group (0..6) of a tissue, as the rig assigns
-    them (the model's labels, else skinning weights / connected components); None for skin."""
-    if tissue == "skin":
-        return None
-    try:
-        from ..rig.hand import merged_weights, tissue_parts
-
-        w = merged_weights(np.asarray(model.all_sw[model.tissue_slices[tissue]], np.float64))
-        return np.asarray(tissue_parts(model, tissue, w), dtype=np.int64)
-    except ImportError:
-        labels = model.bone_part if tissue == "bone" else model.muscle_group
-        return None if labels is None else np.asarray(labels, dtype=np.int64)
+    """The model for ``path`` ("" = packaged), through the rig's model cache."""
+    return get_model(path)
 
 
 class HandScene:
     """One hand in ``scene``; see the module docstring for ``builder``."""
 
     def __init__(self, scene, model_path="", tissues=TISSUES, builder="auto",
-                 name="NIMBLE Hand", model=None, collision=False):
+                 name="NIMBLE Hand", model=None, collision=False, side="right",
+                 forearm_mm=0.0):
         if builder not in ("auto", "rig", "mesh"):
             raise ValueError(f"builder: expected auto, rig or mesh, got {builder!r}")
         if builder == "auto":
@@ -100,6 +69,14 @@ class HandScene:
         self.alpha = np.zeros(N_APPEARANCE_PCA)
         self.root_rotation = np.zeros(3)
         self.armature = None
+        from ..nimble_addon.handedness import check_side
+
+        self.side = check_side(side)  # right or left (the mirror image; see set_side)
+        self.name = name
+        self.offset = np.zeros(3)  # world metres (set_offset)
+        from ..nimble_addon.mano import has_mano
+
+        self.mano = has_mano(self.model)  # annotate the skin in MANO's topology too
         # Skin-muscle collision handling in the core's forward pass (mesh builder; the rig
         # has its own collision modifier, armature.nimble.use_collision).
         self.collision = bool(collision) and self.model.muscle_tets is not None
@@ -110,26 +87,40 @@ class HandScene:
         # Not packed: headless renders never save the textures (``--blend`` packs them).
         self.skin_material = rmat.setup_hand_materials(self.meshes, self.model,
                                                        alpha=self.alpha, name=name, pack=False)
+        self.forearm = None
+        if forearm_mm and builder == "mesh" and "skin" in self.meshes:
+            from ..nimble_addon.forearm import forearm_supported
+            from .forearm import ForearmObject
+
+            if forearm_supported(self.model):
+                self.forearm = ForearmObject(self.scene, self.model, self.meshes["skin"],
+                                             self.skin_material, forearm_mm, name, model_to_blender,
+                                             side=self.side)
+                self.forearm.set_alpha(self.alpha)
+            else:
+                print(f"{name}: this model's skin has no wrist loop to grow a forearm from; "
+                      "rendering the hand alone")
         self._update_geometry()
 
     # ------------------------------------------------------------------ building
     def _build_rig(self, name):
-        from ..rig.hand import add_hand, hand_meshes
-
         ctx = bpy.context
         self.armature = add_hand(ctx, model_path=self.model_path, tissues=self.tissues,
-                                 name=name)
+                                 name=name, side=self.side)
+        self.armature.location = tuple(self.offset)
         self.meshes = hand_meshes(self.armature)
 
     def _build_meshes(self, name):
+        from ..nimble_addon.handedness import faces as side_faces
+
         model = self.model
-        out = model.forward()
+        out = model.forward(side=self.side)
         self.meshes = {}
         coll = self.scene.collection
         for tissue in self.tissues:
             sl = model.tissue_slices[tissue]
-            co = _to_world(out.vertices[0, sl])
-            faces = np.asarray(model.faces(tissue), dtype=np.int32)
+            co = model_to_blender(out.vertices[0, sl])
+            faces = np.asarray(side_faces(model, tissue, self.side), dtype=np.int32)
             me = bpy.data.meshes.new(f"{name} {tissue}")
             me.vertices.add(len(co))
             me.vertices.foreach_set("co", co.astype(np.float32).ravel())
@@ -155,14 +146,17 @@ class HandScene:
                 uv = me.uv_layers.new(name="UVMap")
                 if model.skin_uv is not None and model.skin_uv_f is not None \
                         and len(model.skin_uv_f) == len(faces):
-                    loops_uv = np.asarray(model.skin_uv, dtype=np.float32)[
-                        np.asarray(model.skin_uv_f, dtype=np.int64)]
+                    uv_f = np.asarray(model.skin_uv_f, dtype=np.int64)
+                    if self.side == "left":  # the faces are re-wound: so are their UVs
+                        uv_f = uv_f[:, [0, 2, 1]]
+                    loops_uv = np.asarray(model.skin_uv, dtype=np.float32)[uv_f]
                 else:
-                    loops_uv = simple_uv(co)[faces].astype(np.float32)
+                    loops_uv = planar_uv(co)[faces].astype(np.float32)
                 uv.data.foreach_set("uv", loops_uv.ravel())
             me.polygons.foreach_set("use_smooth", np.ones(len(faces), dtype=bool))
             obj = bpy.data.objects.new(f"{name} {tissue}", me)
             obj["nimble_tissue"] = tissue
+            obj.location = tuple(self.offset)
             coll.objects.link(obj)
             self.meshes[tissue] = obj
 
@@ -187,9 +181,9 @@ class HandScene:
             self.alpha = np.asarray(alpha, dtype=np.float64).reshape(N_APPEARANCE_PCA)
             if self.builder == "mesh" or self.skin_material is not None:
                 rmat.set_skin_alpha(self.skin_material, self.model, self.alpha, exact=True)
+            if getattr(self, "forearm", None) is not None:
+                self.forearm.set_alpha(self.alpha)
         if self.builder == "rig":
-            from ..rig.params import set_hand_params
-
             props = self.armature.nimble
             was = props.suppress_updates
             # α is already applied above; keep the rig from doing it twice.
@@ -199,11 +193,57 @@ class HandScene:
             props.alpha = [float(a) for a in self.alpha]
             props.suppress_updates = was
             if self.pose_aa is not None:
-                from ..rig.pose import set_pose_aa
-
                 set_pose_aa(self.armature, self._pose_aa_with_root())
             bpy.context.view_layer.update()
         self._update_geometry()
+
+    def set_side(self, side):
+        """Make this hand a right or a left hand (keeps θ, β, α, root and offset): the meshes
+        are rebuilt for the side (the rig builder builds a new armature)."""
+        from ..nimble_addon.handedness import check_side
+
+        side = check_side(side)
+        if side == self.side:
+            return
+        self.side = side
+        if self.builder == "mesh":  # same vertices and edges: re-wind the loops in place
+            from ..nimble_addon.handedness import faces as side_faces
+
+            for tissue, obj in self.meshes.items():
+                me = obj.data
+                me.loops.foreach_set("vertex_index", np.asarray(
+                    side_faces(self.model, tissue, side), dtype=np.int32).ravel())
+                uv = me.uv_layers.get("UVMap")
+                if uv is not None:
+                    loops = np.empty(2 * len(me.loops), np.float32)
+                    uv.data.foreach_get("uv", loops)
+                    uv.data.foreach_set("uv", loops.reshape(-1, 3, 2)[:, [0, 2, 1]].ravel())
+                me.update()
+            if self.forearm is not None:
+                self.forearm.set_side(side)
+            self._update_geometry()
+            return
+        views = self.skin_material.get("nimble_view", "skin") if self.skin_material else "skin"
+        self.remove()
+        self._build_rig(self.name)
+        self.skin_material = rmat.setup_hand_materials(self.meshes, self.model,
+                                                       alpha=self.alpha, name=self.name,
+                                                       pack=False)
+        self.set_params(theta=None if self.pose_aa is not None else self.theta,
+                        pose_aa=self.pose_aa, beta=self.beta, alpha=self.alpha,
+                        root_rotation=self.root_rotation)
+        if views != "skin":
+            self.set_view(views)
+
+    def set_offset(self, offset):
+        """Place the hand at ``offset`` (3,) world metres."""
+        self.offset = np.asarray(offset, dtype=np.float64).reshape(3).copy()
+        targets = [self.armature] if self.armature is not None else self.meshes.values()
+        for obj in targets:
+            obj.location = tuple(self.offset)
+        if getattr(self, "forearm", None) is not None:
+            self.forearm.set_location(self.offset)
+        bpy.context.view_layer.update()
 
     def _pose_aa_with_root(self):
         aa = self.pose_aa.copy()
@@ -214,9 +254,10 @@ class HandScene:
         coll = self.collision and self.builder == "mesh"
         if self.pose_aa is not None:
             return self.model.forward(pose_aa=self._pose_aa_with_root(), beta=self.beta,
-                                      handle_collision=coll)
+                                      handle_collision=coll, side=self.side, mano=self.mano)
         return self.model.forward(theta=self.theta, beta=self.beta,
-                                  root_rotation=self.root_rotation, handle_collision=coll)
+                                  root_rotation=self.root_rotation, handle_collision=coll,
+                                  side=self.side, mano=self.mano)
 
     def _update_geometry(self):
         out = self._forward()
@@ -224,16 +265,31 @@ class HandScene:
         if self.builder == "mesh":
             for tissue, obj in self.meshes.items():
                 sl = self.model.tissue_slices[tissue]
-                co = _to_world(out.vertices[0, sl]).astype(np.float32)
+                co = model_to_blender(out.vertices[0, sl]).astype(np.float32)
                 obj.data.vertices.foreach_set("co", co.ravel())
                 obj.data.update()
+            if getattr(self, "forearm", None) is not None:
+                self.forearm.update(out, self.beta)
 
     def _matrix_world(self):
-        return None if self.armature is None else np.array(self.armature.matrix_world)
+        if self.armature is not None:
+            return np.array(self.armature.matrix_world)
+        m = np.eye(4)
+        m[:3, 3] = self.offset
+        return m
+
+    @property
+    def output(self):
+        """The core's ForwardOutput of the current parameters (what is rendered)."""
+        return self._out
+
+    def matrix_world(self):
+        """(4, 4) the hand object's world matrix (model mm -> world via MODEL_TO_BLENDER)."""
+        return self._matrix_world()
 
     def joints_world(self):
         """(25, 3) posed joints in world metres (the core's forward pass)."""
-        return _to_world(self._out.joints[0], self._matrix_world())
+        return model_to_blender(self._out.joints[0], self._matrix_world())
 
     def skin_points_world(self):
         """(N, 3) world points that bound the visible hand (the skin's surface vertices, or
@@ -243,14 +299,14 @@ class HandScene:
         else:
             pts = np.concatenate([self._out.vertices[0, self.model.tissue_slices[t]]
                                   for t in self.meshes])
-        return _to_world(pts, self._matrix_world())
+        return model_to_blender(pts, self._matrix_world())
 
     def keypoint_visibility(self, camera_origin, keypoints):
         """(visible (K,), distance to the skin (K,)) for world keypoints (K, 3); see
         rendering.annotate. Uses the core's skin surface (what is rendered)."""
         from .annotate import keypoint_visibility, skin_bvh
 
-        skin = _to_world(self._out.skin_v[0], self._matrix_world())
+        skin = model_to_blender(self._out.skin_v[0], self._matrix_world())
         bvh = skin_bvh(skin, self.model.skin_f)
         return keypoint_visibility(bvh, camera_origin, keypoints)
 
@@ -261,8 +317,13 @@ class HandScene:
             cut = tuple(0.5 * (pts.min(axis=0) + pts.max(axis=0)))
         rmat.set_view_mode(self.meshes, mode, xray_strength=xray_strength, scene=self.scene,
                            cut_location=cut)
+        if getattr(self, "forearm", None) is not None:  # skin only: no tissues inside it
+            self.forearm.set_visible(mode == "skin")
 
     def remove(self):
+        if getattr(self, "forearm", None) is not None:
+            self.forearm.remove()
+            self.forearm = None
         for obj in list(self.meshes.values()):
             me = obj.data
             bpy.data.objects.remove(obj)
@@ -299,20 +360,3 @@ def set_extra_light(scene, light, target=(0.0, 0.0, 0.0)):
     obj.rotation_mode = "QUATERNION"
     obj.rotation_quaternion = Vector((-d).tolist()).to_track_quat("-Z", "Y")
     return obj
-
-
-def kelvin_rgb(kelvin):
-    """Approximate linear-RGB colour (max channel 1) of a black body (Tanner Helland's fit of
-    the CIE 1964 data, good to a few percent for 1000-12000 K)."""
-    t = kelvin / 100.0
-    if t <= 66:
-        r = 255.0
-        g = 99.4708025861 * math.log(t) - 161.1195681661
-        b = 0.0 if t <= 19 else 138.5177312231 * math.log(t - 10) - 305.0447927307
-    else:
-        r = 329.698727446 * (t - 60) ** -0.1332047592
-        g = 288.1221695283 * (t - 60) ** -0.0755148492
-        b = 255.0
-    srgb = np.clip(np.array([r, g, b]) / 255.0, 0, 1)
-    lin = rmat.srgb_to_linear(srgb)
-    return tuple((lin / lin.max()).tolist())

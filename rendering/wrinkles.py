@@ -1,8 +1,9 @@
 """Skin wrinkles: a Cloth modifier on the skin surface, after skinning and pose correctives.
 
 ``set_wrinkles(arm, True)`` sets the simulation up on a hand; ``set_wrinkles(arm, False)``
-removes everything it added, so the skin evaluates exactly as before. ``bake_wrinkles`` and
-``ensure_baked_for_frame`` bake the simulation (headless-safe). See docs/WRINKLES.md.
+removes everything it added, so the skin evaluates exactly as before. Baking is in
+``rendering/wrinkle_bake.py``, the Geometry Nodes groups around the cloth in
+``rendering/wrinkle_nodes.py``. See docs/WRINKLES.md.
 
 What is added (all named here, nothing else is touched):
 
@@ -24,27 +25,24 @@ What is added (all named here, nothing else is touched):
   fake user) holding those meshes, so a hand's skin collides with its own tissues only.
 """
 
-import hashlib
-
 import numpy as np
 
 import bpy
 
-from ..nimble_addon import MODEL_TO_BLENDER, MUSCLE_GROUP_NAMES
+from ..nimble_addon import MUSCLE_GROUP_NAMES
 from ..nimble_addon import wrinkle_weights as ww
-from ..nimble_addon.constants import BONE_HEAD_JOINT, BONE_NAMES, BONE_TAIL_JOINT
+from ..nimble_addon.constants import BONE_HEAD_JOINT, BONE_TAIL_JOINT, blender_to_model
+from ..rig.side import axes, bone_names
+from ..rig.util import hand_meshes
+from .wrinkle_nodes import (
+    FINAL_COLLISION_MODIFIER,
+    MAX_OFFSET,
+    MODIFIER,
+    remove_limit_modifiers,
+    set_final_collision,
+    set_limit_modifiers,
+)
 
-MODIFIER = "NIMBLE Wrinkles"
-STORE_MODIFIER = "NIMBLE Wrinkles Plain"
-LIMIT_MODIFIER = "NIMBLE Wrinkles Limit"
-#: the skin-muscle collision again, after the cloth: the cloth's own collision response can
-#: leave a vertex a little inside a muscle where the skin is pressed hardest
-FINAL_COLLISION_MODIFIER = "NIMBLE Wrinkles Collision"
-STORE_GROUP = "NIMBLE Wrinkles Store Plain"
-LIMIT_GROUP = "NIMBLE Wrinkles Limit Offset"
-PLAIN_ATTRIBUTE = "nimble_plain_co"
-#: the cloth may move a skin vertex at most this far (m) from its plain skinned position
-MAX_OFFSET = 0.0035
 #: skin closer than this (m) to a muscle or bone at rest starts inside the collision envelope
 #: (cloth distance + collider thickness, 2 mm at Blender's minimums), where Blender's
 #: response pushes the wrong way; such skin is left out of object collisions and held by a
@@ -59,6 +57,8 @@ REST_KEY = "nimble_wrinkle_rest"
 COLLECTION_SUFFIX = " Wrinkle Colliders"
 #: custom property on tissue meshes whose collision modifier we added (and so remove again)
 _ADDED_COLLIDER = "nimble_wrinkle_collider"
+#: the skin's record of what its bake was made from (``wrinkle_bake``)
+BAKE_PROP = "nimble_wrinkle_bake"
 
 #: Skin-like cloth parameters (Blender units: metres, kilograms, 24 fps). See docs/WRINKLES.md.
 SKIN_PARAMETERS = {
@@ -97,21 +97,14 @@ COLLIDER_PARAMETERS = {
     "damping": 0.5,
 }
 
-_M3 = np.asarray(MODEL_TO_BLENDER, dtype=np.float64)[:3, :3]
-_M3_INV = np.linalg.inv(_M3)
-
-
-def to_model(points_blender):
-    """(..., 3) Blender coordinates (object space of a hand's meshes) -> model mm."""
-    return np.asarray(points_blender, dtype=np.float64) @ _M3_INV.T
+def to_model(points_blender, arm):
+    """(..., 3) Blender coordinates (object space of the hand ``arm``'s meshes) -> model mm of
+    the right hand: a left hand's points come back to the right hand it mirrors, as
+    ``wrinkle_weights`` expects."""
+    return blender_to_model(points_blender, axes(arm))
 
 
 # --------------------------------------------------------------------------- lookup
-def hand_meshes(arm):
-    """{tissue: mesh object} for a hand (the rig's contract: children with ``nimble_tissue``)."""
-    return {c["nimble_tissue"]: c for c in arm.children if "nimble_tissue" in c}
-
-
 def skin_of(arm):
     skin = hand_meshes(arm).get("skin")
     if skin is None:
@@ -184,7 +177,8 @@ def rest_joints(arm):
     bones, in the armature object's space)."""
     j = np.zeros((25, 3))
     bones = arm.data.bones
-    for i, name in enumerate(BONE_NAMES):
+
+    for i, name in enumerate(bone_names(arm)):
         b = bones.get(name)
         if b is None:
             raise ValueError(f"{arm.name!r}: bone {name!r} missing; not a NIMBLE hand armature")
@@ -207,7 +201,7 @@ def _palmar_points(arm):
     attr.data.foreach_get("value", groups)
     wanted = [MUSCLE_GROUP_NAMES.index(g) for g in ww.PALMAR_MUSCLES]
     sel = np.isin(groups, wanted)
-    return to_model(_co(me.vertices, n)[sel]) if sel.any() else None
+    return to_model(_co(me.vertices, n)[sel], arm) if sel.any() else None
 
 
 def _surface_mask(skin):
@@ -223,8 +217,8 @@ def compute_pin_weights(arm, floor=ww.PIN_FLOOR):
     """(N,) pin weights for the hand's skin (``wrinkle_weights.pin_weights`` on the rest skin
     and rest joints, mapped to model mm)."""
     skin = skin_of(arm)
-    v = to_model(rest_skin(arm, skin))
-    joints = to_model(rest_joints(arm))
+    v = to_model(rest_skin(arm, skin), arm)
+    joints = to_model(rest_joints(arm), arm)
     return ww.pin_weights(v, _faces(skin.data), joints, _surface_mask(skin), _palmar_points(arm),
                           floor=floor)
 
@@ -257,131 +251,8 @@ def near_colliders(arm, skin=None, distance=NEAR_COLLIDER):
 def compute_self_collision_mask(arm):
     """(N,) bool: the skin vertices that take part in self-collision (the purlicue web)."""
     skin = skin_of(arm)
-    return ww.self_collision_mask(to_model(rest_skin(arm, skin)), to_model(rest_joints(arm)))
-
-
-# --------------------------------------------------------------------------- offset limit
-def _new_group(name):
-    ng = bpy.data.node_groups.new(name, "GeometryNodeTree")
-    ng.interface.new_socket(name="Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
-    ng.interface.new_socket(name="Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
-    gin, gout = ng.nodes.new("NodeGroupInput"), ng.nodes.new("NodeGroupOutput")
-    gin.location, gout.location = (-600, 0), (600, 0)
-    return ng, gin, gout
-
-
-def _store_group():
-    ng = bpy.data.node_groups.get(STORE_GROUP)
-    if ng is not None:
-        return ng
-    ng, gin, gout = _new_group(STORE_GROUP)
-    store = ng.nodes.new("GeometryNodeStoreNamedAttribute")
-    store.data_type, store.domain = "FLOAT_VECTOR", "POINT"
-    store.inputs["Name"].default_value = PLAIN_ATTRIBUTE
-    pos = ng.nodes.new("GeometryNodeInputPosition")
-    ng.links.new(gin.outputs[0], store.inputs["Geometry"])
-    ng.links.new(pos.outputs["Position"], store.inputs["Value"])
-    ng.links.new(store.outputs["Geometry"], gout.inputs[0])
-    return ng
-
-
-def _limit_group():
-    """offset = P - plain; P' = plain + offset * min(1, max / |offset|); drop the attribute."""
-    ng = bpy.data.node_groups.get(LIMIT_GROUP)
-    if ng is not None:
-        return ng
-    ng, gin, gout = _new_group(LIMIT_GROUP)
-    sock = ng.interface.new_socket(name="Max Offset", in_out="INPUT", socket_type="NodeSocketFloat")
-    sock.default_value, sock.min_value = MAX_OFFSET, 0.0
-    nodes, links = ng.nodes, ng.links
-    plain = nodes.new("GeometryNodeInputNamedAttribute")
-    plain.data_type = "FLOAT_VECTOR"
-    plain.inputs["Name"].default_value = PLAIN_ATTRIBUTE
-    pos = nodes.new("GeometryNodeInputPosition")
-    sub = nodes.new("ShaderNodeVectorMath")
-    sub.operation = "SUBTRACT"
-    links.new(pos.outputs["Position"], sub.inputs[0])
-    links.new(plain.outputs["Attribute"], sub.inputs[1])
-    length = nodes.new("ShaderNodeVectorMath")
-    length.operation = "LENGTH"
-    links.new(sub.outputs["Vector"], length.inputs[0])
-    safe = nodes.new("ShaderNodeMath")
-    safe.operation = "MAXIMUM"
-    links.new(length.outputs["Value"], safe.inputs[0])
-    safe.inputs[1].default_value = 1e-12
-    ratio = nodes.new("ShaderNodeMath")
-    ratio.operation = "DIVIDE"
-    links.new(gin.outputs["Max Offset"], ratio.inputs[0])
-    links.new(safe.outputs["Value"], ratio.inputs[1])
-    factor = nodes.new("ShaderNodeMath")
-    factor.operation = "MINIMUM"
-    links.new(ratio.outputs["Value"], factor.inputs[0])
-    factor.inputs[1].default_value = 1.0
-    scale = nodes.new("ShaderNodeVectorMath")
-    scale.operation = "SCALE"
-    links.new(sub.outputs["Vector"], scale.inputs[0])
-    links.new(factor.outputs["Value"], scale.inputs["Scale"])
-    add = nodes.new("ShaderNodeVectorMath")
-    add.operation = "ADD"
-    links.new(plain.outputs["Attribute"], add.inputs[0])
-    links.new(scale.outputs["Vector"], add.inputs[1])
-    setp = nodes.new("GeometryNodeSetPosition")
-    links.new(gin.outputs["Geometry"], setp.inputs["Geometry"])
-    links.new(plain.outputs["Exists"], setp.inputs["Selection"])
-    links.new(add.outputs["Vector"], setp.inputs["Position"])
-    remove = nodes.new("GeometryNodeRemoveAttribute")
-    remove.inputs["Name"].default_value = PLAIN_ATTRIBUTE
-    links.new(setp.outputs["Geometry"], remove.inputs["Geometry"])
-    links.new(remove.outputs["Geometry"], gout.inputs[0])
-    return ng
-
-
-def _set_limit_modifiers(skin, max_offset):
-    """Put STORE_MODIFIER right before the cloth and LIMIT_MODIFIER right after it (or remove
-    both when max_offset is None)."""
-    if max_offset is None:
-        _remove_limit_modifiers(skin)
-        return
-    store = skin.modifiers.get(STORE_MODIFIER) or skin.modifiers.new(STORE_MODIFIER, "NODES")
-    store.node_group = _store_group()
-    limit = skin.modifiers.get(LIMIT_MODIFIER) or skin.modifiers.new(LIMIT_MODIFIER, "NODES")
-    limit.node_group = _limit_group()
-    key = limit.node_group.interface.items_tree["Max Offset"].identifier
-    limit[key] = float(max_offset)
-    names = [m.name for m in skin.modifiers]
-    cloth_at = names.index(MODIFIER)
-    store_at = names.index(STORE_MODIFIER)
-    skin.modifiers.move(store_at, cloth_at - (store_at < cloth_at))
-    names = [m.name for m in skin.modifiers]
-    skin.modifiers.move(names.index(LIMIT_MODIFIER), len(names) - 1)
-
-
-def _set_final_collision(arm, skin):
-    """The last modifier of a wrinkled skin: the rig's skin-muscle collision (2 mm), so the
-    cloth result never ends inside a muscle. Only with a muscle mesh."""
-    from ..rig import collision as rig_collision
-
-    muscle = hand_meshes(arm).get("muscle")
-    mod = skin.modifiers.get(FINAL_COLLISION_MODIFIER)
-    if muscle is None:
-        if mod is not None:
-            skin.modifiers.remove(mod)
-        return
-    if mod is None:
-        mod = rig_collision.add_modifier(skin, muscle, FINAL_COLLISION_MODIFIER)
-    names = [m.name for m in skin.modifiers]
-    skin.modifiers.move(names.index(FINAL_COLLISION_MODIFIER), len(names) - 1)
-
-
-def _remove_limit_modifiers(skin):
-    for name in (STORE_MODIFIER, LIMIT_MODIFIER):
-        mod = skin.modifiers.get(name)
-        if mod is not None:
-            skin.modifiers.remove(mod)
-    for name in (STORE_GROUP, LIMIT_GROUP):
-        ng = bpy.data.node_groups.get(name)
-        if ng is not None and ng.users == 0:
-            bpy.data.node_groups.remove(ng)
+    return ww.self_collision_mask(to_model(rest_skin(arm, skin), arm),
+                                  to_model(rest_joints(arm), arm))
 
 
 # --------------------------------------------------------------------------- set up / remove
@@ -400,7 +271,7 @@ def _set_group(obj, name, weights):
     return vg
 
 
-def _set_rest_key(arm, skin):
+def set_rest_key(arm, skin):
     """Create or refresh ``REST_KEY`` (value 0: no effect on the evaluated mix)."""
     co = rest_skin(arm, skin)
     keys = skin.data.shape_keys
@@ -425,11 +296,6 @@ def _collider_collection(arm, create=True):
         # saved files (the cloth's pointer alone does not)
         coll.use_fake_user = True
     return coll
-
-
-def _apply(rna, params):
-    for k, v in params.items():
-        setattr(rna, k, v)
 
 
 def enable_wrinkles(arm, pin_weights=None, frame_start=None, frame_end=None,
@@ -465,7 +331,7 @@ def enable_wrinkles(arm, pin_weights=None, frame_start=None, frame_end=None,
     _set_group(skin, PIN_GROUP, pin)
     _set_group(skin, NOCOLLIDE_GROUP, ((pin >= 0.999) | near).astype(np.float64))
     _set_group(skin, NOSELF_GROUP, (~self_collision).astype(np.float64))
-    rest_kb = _set_rest_key(arm, skin)
+    rest_kb = set_rest_key(arm, skin)
 
     existing = skin.modifiers.get(MODIFIER)
     coll = existing.collision_settings.collection if existing is not None else None
@@ -477,7 +343,8 @@ def enable_wrinkles(arm, pin_weights=None, frame_start=None, frame_end=None,
         if col_mod is None:
             obj.modifiers.new(COLLIDER_MODIFIER, "COLLISION")
             obj[_ADDED_COLLIDER] = True
-            _apply(obj.collision, COLLIDER_PARAMETERS)
+            for k, v in COLLIDER_PARAMETERS.items():
+                setattr(obj.collision, k, v)
         if coll.objects.get(obj.name) is None:
             coll.objects.link(obj)
 
@@ -488,14 +355,16 @@ def enable_wrinkles(arm, pin_weights=None, frame_start=None, frame_end=None,
     index = list(skin.modifiers).index(mod)
     if index != len(skin.modifiers) - 1:
         skin.modifiers.move(index, len(skin.modifiers) - 1)
-    _set_limit_modifiers(skin, max_offset)
-    _set_final_collision(arm, skin)
+    set_limit_modifiers(skin, max_offset)
+    set_final_collision(arm, skin)
     s, c = mod.settings, mod.collision_settings
-    _apply(s, {**SKIN_PARAMETERS, **cloth_over})
+    for k, v in {**SKIN_PARAMETERS, **cloth_over}.items():
+        setattr(s, k, v)
     s.vertex_group_mass = PIN_GROUP
     s.effector_weights.gravity = 0.0  # skin is held by the tissue under it
     s.rest_shape_key = rest_kb if rest_kb is not None else None
-    _apply(c, {**COLLISION_PARAMETERS, **coll_over})
+    for k, v in {**COLLISION_PARAMETERS, **coll_over}.items():
+        setattr(c, k, v)
     c.collection = coll
     # these groups *exclude*: triangles with all vertices in them do not collide
     c.vertex_group_object_collisions = NOCOLLIDE_GROUP
@@ -528,7 +397,7 @@ def disable_wrinkles(arm):
         if mod is not None:
             coll = mod.collision_settings.collection  # found even if the hand was renamed
             skin.modifiers.remove(mod)
-        _remove_limit_modifiers(skin)
+        remove_limit_modifiers(skin)
         final = skin.modifiers.get(FINAL_COLLISION_MODIFIER)
         if final is not None:
             skin.modifiers.remove(final)
@@ -542,8 +411,8 @@ def disable_wrinkles(arm):
             active = skin.active_shape_key_index
             skin.shape_key_remove(kb)
             skin.active_shape_key_index = min(active, len(skin.data.shape_keys.key_blocks) - 1)
-        if _BAKE_PROP in skin:
-            del skin[_BAKE_PROP]
+        if BAKE_PROP in skin:
+            del skin[BAKE_PROP]
         skin.update_tag()
     for obj in meshes.values():
         if obj.get(_ADDED_COLLIDER):
@@ -564,174 +433,6 @@ def set_wrinkles(arm, value, **kwargs):
         return enable_wrinkles(arm, **kwargs)
     disable_wrinkles(arm)
     return None
-
-
-# --------------------------------------------------------------------------- baking
-def _bake_with_operator(skin, mod, scene):
-    """Bake with ``bpy.ops.ptcache.bake`` (context override: the cache, object and scene)."""
-    with bpy.context.temp_override(scene=scene, object=skin, active_object=skin,
-                                   point_cache=mod.point_cache):
-        res = bpy.ops.ptcache.bake(bake=True)
-    return "FINISHED" in res
-
-
-def _bake_by_stepping(mod, scene):
-    """Fill the cache by evaluating every frame in order (the fallback; memory cache)."""
-    pc = mod.point_cache
-    old = scene.frame_current, scene.frame_subframe
-    try:
-        for f in range(pc.frame_start, pc.frame_end + 1):
-            scene.frame_set(f)
-    finally:
-        scene.frame_set(old[0], subframe=old[1])
-
-
-def free_bake(arm):
-    """Drop the hand's baked or cached simulation (it re-simulates on the next evaluation)."""
-    mod = wrinkle_modifier(arm)
-    if mod is None:
-        return
-    skin = skin_of(arm)
-    if mod.point_cache.is_baked:
-        with bpy.context.temp_override(scene=bpy.context.scene, object=skin,
-                                       active_object=skin, point_cache=mod.point_cache):
-            bpy.ops.ptcache.free_bake()
-    # any settings write invalidates the memory cache
-    mod.settings.quality = mod.settings.quality
-    skin.update_tag()
-
-
-def bake_wrinkles(arm, frame_start=None, frame_end=None, refresh=True):
-    """Bake the hand's wrinkle simulation over frame_start..frame_end (default: the scene's
-    range). Turns wrinkles on if they are off. With ``refresh`` the rest shape (β) is updated
-    first. Returns the modifier. Works headless."""
-    scene = bpy.context.scene
-    mod = wrinkle_modifier(arm)
-    if mod is None:
-        mod = enable_wrinkles(arm)
-    skin = skin_of(arm)
-    fs = int(scene.frame_start if frame_start is None else frame_start)
-    fe = int(scene.frame_end if frame_end is None else frame_end)
-    if fe < fs:
-        raise ValueError(f"frame_end ({fe}) is before frame_start ({fs})")
-    free_bake(arm)
-    if refresh:
-        _set_rest_key(arm, skin)
-    pc = mod.point_cache
-    if pc.frame_end < fs:  # keep start <= end while moving the range
-        pc.frame_end = fe
-        pc.frame_start = fs
-    else:
-        pc.frame_start = fs
-        pc.frame_end = fe
-    bpy.context.view_layer.update()
-    try:
-        ok = _bake_with_operator(skin, mod, scene)
-    except RuntimeError:
-        ok = False
-    if not ok or not pc.is_baked:
-        _bake_by_stepping(mod, scene)
-    skin[_BAKE_PROP] = _fingerprint(arm, pc.frame_start, pc.frame_end) if pc.is_baked else ""
-    return mod
-
-
-#: frames simulated before a still frame of an unanimated hand, so the folds can form
-SETTLE_FRAMES = 12
-_BAKE_PROP = "nimble_wrinkle_bake"
-
-
-def _action_keys(arm):
-    """Keyframe coordinates of the armature's action (Blender 5 layered actions), as bytes."""
-    ad = arm.animation_data
-    act = None if ad is None else ad.action
-    if act is None:
-        return b""
-    out = [act.name.encode()]
-    for layer in getattr(act, "layers", ()):
-        for strip in layer.strips:
-            for bag in getattr(strip, "channelbags", ()):
-                for fc in bag.fcurves:
-                    co = np.empty(2 * len(fc.keyframe_points), dtype=np.float64)
-                    fc.keyframe_points.foreach_get("co", co)
-                    out += [fc.data_path.encode(), str(fc.array_index).encode(), co.tobytes()]
-    return b"|".join(out)
-
-
-def is_animated(arm):
-    return len(_action_keys(arm)) > 0 and b"rotation_quaternion" in _action_keys(arm)
-
-
-def _fingerprint(arm, frame_start, frame_end):
-    """What a bake depends on besides the cloth settings: range, β, the pose or its keys."""
-    h = hashlib.sha1(repr((int(frame_start), int(frame_end))).encode())
-    props = getattr(arm, "nimble", None)
-    if props is not None and getattr(props, "is_hand", False):
-        h.update(np.array(props.beta, dtype=np.float64).tobytes())
-        h.update(repr(bool(props.use_correctives)).encode())
-    keys = _action_keys(arm)
-    h.update(keys)
-    if not keys:  # a still pose: the bones' current rotations
-        for pb in arm.pose.bones:
-            h.update(np.array(pb.rotation_quaternion, dtype=np.float64).tobytes())
-            h.update(np.array(pb.location, dtype=np.float64).tobytes())
-    return h.hexdigest()
-
-
-def is_baked_for_frame(arm, frame):
-    """True when wrinkles are off, or the bake covers ``frame`` and its inputs (β, pose or
-    pose keys, range) have not changed since."""
-    mod = wrinkle_modifier(arm)
-    if mod is None:
-        return True
-    pc = mod.point_cache
-    if not (pc.is_baked and not pc.is_outdated and pc.frame_start <= frame <= pc.frame_end):
-        return False
-    skin = skin_of(arm)
-    return skin.get(_BAKE_PROP) == _fingerprint(arm, pc.frame_start, pc.frame_end)
-
-
-def bake_range_for_frame(arm, frame, settle_frames=SETTLE_FRAMES):
-    """The frames to simulate so that ``frame`` shows the folds: an animated hand from the
-    scene start (or ``settle_frames`` before ``frame`` if it is at or before the start); a
-    hand in a still pose ``settle_frames`` frames of that pose before ``frame``."""
-    frame = int(frame)
-    scene = bpy.context.scene
-    if is_animated(arm) and scene.frame_start < frame:
-        return int(scene.frame_start), frame
-    return frame - int(settle_frames), frame
-
-
-def ensure_baked_for_frame(arm, frame, settle_frames=SETTLE_FRAMES):
-    """Make sure frame ``frame`` of the hand's wrinkles is simulated, for rendering: nothing
-    when wrinkles are off or a current bake covers it; else bake ``bake_range_for_frame``.
-    Returns True when it baked. Call it after posing and before rendering each frame (it is
-    cheap when nothing changed)."""
-    if wrinkle_modifier(arm) is None or is_baked_for_frame(arm, frame):
-        return False
-    fs, fe = bake_range_for_frame(arm, frame, settle_frames)
-    bake_wrinkles(arm, fs, fe)
-    return True
-
-
-def hands_with_wrinkles(scene):
-    """Hand armatures in ``scene`` whose wrinkles are on."""
-    return [o for o in scene.objects if o.type == "ARMATURE" and is_enabled(o)]
-
-
-def ensure_scene_baked(scene, frames, settle_frames=SETTLE_FRAMES):
-    """For the batch CLI: bake every wrinkled hand in ``scene`` so that all ``frames`` (ints)
-    are covered by a current bake. Returns the hands that were baked."""
-    frames = sorted({int(f) for f in frames})
-    baked = []
-    if not frames:
-        return baked
-    for arm in hands_with_wrinkles(scene):
-        if all(is_baked_for_frame(arm, f) for f in frames):
-            continue
-        fs = min(bake_range_for_frame(arm, frames[0], settle_frames)[0], frames[0])
-        bake_wrinkles(arm, fs, frames[-1])
-        baked.append(arm)
-    return baked
 
 
 # --------------------------------------------------------------------------- measuring
@@ -768,11 +469,12 @@ def compare(arm, plain, cloth, region=None):
         surf = np.zeros(len(plain), dtype=bool)
         surf[faces.ravel()] = True
     if region is None:
-        region = ww.purlicue_region(to_model(rest_skin(arm, skin)), to_model(rest_joints(arm)))
+        region = ww.purlicue_region(to_model(rest_skin(arm, skin), arm),
+                                    to_model(rest_joints(arm), arm))
         region = region & surf
     out = {
-        "fold_depth_plain_mm": ww.fold_depth(to_model(plain), faces, region),
-        "fold_depth_cloth_mm": ww.fold_depth(to_model(cloth), faces, region),
+        "fold_depth_plain_mm": ww.fold_depth(to_model(plain, arm), faces, region),
+        "fold_depth_cloth_mm": ww.fold_depth(to_model(cloth, arm), faces, region),
         "region_vertices": int(np.count_nonzero(region)),
         "finite": bool(np.all(np.isfinite(cloth))),
     }
@@ -788,15 +490,3 @@ def compare(arm, plain, cloth, region=None):
         out["skin_vertices_inside_muscle_plain"] = int(
             ww.points_inside(plain[surf], mco, mf, margin=0.001).sum())
     return out
-
-
-def bake_before_render(scene=None, frames=None):
-    """The renderers' hook: before rendering ``frames`` (default: the current frame), bake
-    every hand in the scene whose wrinkles are on, if its bake does not cover them. A no-op
-    (and cheap) when no hand has wrinkles. Returns the hands that were baked."""
-    scene = scene or bpy.context.scene
-    frames = [scene.frame_current] if frames is None else list(frames)
-    baked = ensure_scene_baked(scene, frames)
-    if baked:
-        scene.frame_set(scene.frame_current)  # re-evaluate with the fresh cache
-    return baked

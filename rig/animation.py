@@ -5,9 +5,10 @@ import numpy as np
 
 import bpy
 
-from ..nimble_addon.constants import BONE_NAMES, N_POSE_PCA
+from ..nimble_addon.armature import bone_quaternion_path
 from ..nimble_addon.rotations import quat_continuity, quat_normalize, slerp
 from . import pose as pose_mod
+from . import side as side_mod
 from .models import get_model
 from .util import tag_hand
 
@@ -18,14 +19,6 @@ def preset_names(arm):
         return sorted(get_model(arm.nimble.model_path).pose_presets or {})
     except Exception:  # noqa: BLE001
         return []
-
-
-def theta_from_pose_aa(model, pose_aa):
-    """Least-squares θ (normalized, 30) whose PCA pose is closest to pose_aa (20, 3)."""
-    target = np.asarray(pose_aa, dtype=np.float64)[1:].reshape(-1) - model.pose_mean
-    basis = np.asarray(model.pose_basis[:N_POSE_PCA], dtype=np.float64)  # (30, 57)
-    theta_real = np.linalg.lstsq(basis.T, target, rcond=None)[0]
-    return (theta_real - model.pose_pm_mean[:N_POSE_PCA]) / model.pose_pm_std[:N_POSE_PCA]
 
 
 def apply_pose(arm, name, update=True):
@@ -43,7 +36,7 @@ def apply_pose(arm, name, update=True):
     was = props.suppress_updates
     props.suppress_updates = True
     try:
-        props.theta = np.clip(theta_from_pose_aa(model, aa), -10, 10).tolist()
+        props.theta = np.clip(model.theta_from_pose_aa(aa), -10, 10).tolist()
     finally:
         props.suppress_updates = was
     tag_hand(arm)
@@ -52,28 +45,13 @@ def apply_pose(arm, name, update=True):
 
 
 # --------------------------------------------------------------------------- keyframes
-def quat_path(bone_name):
-    return f'pose.bones["{bone_name}"].rotation_quaternion'
-
-
-def channelbag(arm):
-    """The channelbag of the armature's action for its slot (Blender 5 layered actions)."""
-    ad = arm.animation_data
-    if ad is None or ad.action is None:
-        return None
-    from bpy_extras import anim_utils
-
-    slot = ad.action_slot
-    if slot is None:
-        return None
-    return anim_utils.action_get_channelbag_for_slot(ad.action, slot)
-
-
 def quat_fcurves(arm, bone_name):
-    cb = channelbag(arm)
-    if cb is None:
+    from .actions import fcurves_of
+
+    fcurves = fcurves_of(arm)  # slotted (4.4+) or legacy (4.2, 4.3) actions
+    if fcurves is None:
         return None
-    fcs = [cb.fcurves.find(quat_path(bone_name), index=i) for i in range(4)]
+    fcs = [fcurves.find(bone_quaternion_path(bone_name), index=i) for i in range(4)]
     return fcs if all(fc is not None for fc in fcs) else None
 
 
@@ -101,7 +79,7 @@ def keyframe_pose(arm, frame=None):
     scene = bpy.context.scene
     frame = scene.frame_current if frame is None else frame
     pbs = arm.pose.bones
-    for name in BONE_NAMES:
+    for name in side_mod.bone_names(arm):
         pb = pbs[name]
         if pb.rotation_mode != "QUATERNION":
             pb.rotation_mode = "QUATERNION"
@@ -171,7 +149,7 @@ def bake_slerp(arm, frame_start=None, frame_end=None):
     linear key on every whole frame between existing keys (constant angular speed).
     Returns the number of bones baked."""
     baked = 0
-    for name in BONE_NAMES:
+    for name in side_mod.bone_names(arm):
         fcs = quat_fcurves(arm, name)
         if fcs is None:
             continue

@@ -12,32 +12,14 @@ smooth normal and left vertices closer than the offset. See docs/RIG.md."""
 import bpy
 
 from ..nimble_addon.constants import MUSCLE_GROUP_NAMES
+from .nodes import float_math, vector_math
 
 N_MUSCLE_GROUPS = len(MUSCLE_GROUP_NAMES)
 
-GROUP_NAME = "NIMBLE Skin Collision v2"  # v2: against the union of the muscle groups
+GROUP_NAME = "NIMBLE Skin Collision"
+MODIFIER_NAME = "NIMBLE Collision"
 PASSES = 6
 SURFACE_ATTRIBUTE = "nimble_surface"
-
-
-def _vmath(nodes, op, *inputs, links):
-    node = nodes.new("ShaderNodeVectorMath")
-    node.operation = op
-    for i, src in enumerate(inputs):
-        if src is not None:
-            links.new(src, node.inputs[i])
-    return node
-
-
-def _math(nodes, op, a, b, links):
-    node = nodes.new("ShaderNodeMath")
-    node.operation = op
-    for i, src in enumerate((a, b)):
-        if isinstance(src, (int, float)):
-            node.inputs[i].default_value = src
-        else:
-            links.new(src, node.inputs[i])
-    return node
 
 
 def _outer_surface(nodes, links, muscle):
@@ -111,20 +93,20 @@ def node_group():
 
     q = sample(position.outputs["Position"])
     n = sample(normal.outputs["Normal"])
-    d = _vmath(nodes, "SUBTRACT", position.outputs["Position"], q, links=links).outputs[0]
-    side = _vmath(nodes, "DOT_PRODUCT", d, n, links=links).outputs["Value"]
-    dist = _vmath(nodes, "LENGTH", d, links=links).outputs["Value"]
+    d = vector_math(nodes, "SUBTRACT", position.outputs["Position"], q, links=links).outputs[0]
+    side = vector_math(nodes, "DOT_PRODUCT", d, n, links=links).outputs["Value"]
+    dist = vector_math(nodes, "LENGTH", d, links=links).outputs["Value"]
     # sign = +1 outside, -1 inside
-    sign = _math(nodes, "ADD", _math(nodes, "MULTIPLY", _math(nodes, "GREATER_THAN", side, -1e-12,
-                                                                links).outputs[0], 2.0,
-                                     links).outputs[0], -1.0, links).outputs[0]
-    signed = _math(nodes, "MULTIPLY", dist, sign, links).outputs[0]
-    push = _math(nodes, "LESS_THAN", signed, gi.outputs["Offset"], links).outputs[0]
-    outward = _vmath(nodes, "SCALE", d, None, links=links)
+    outside = float_math(nodes, "GREATER_THAN", side, -1e-12, links).outputs[0]
+    twice = float_math(nodes, "MULTIPLY", outside, 2.0, links).outputs[0]
+    sign = float_math(nodes, "ADD", twice, -1.0, links).outputs[0]
+    signed = float_math(nodes, "MULTIPLY", dist, sign, links).outputs[0]
+    push = float_math(nodes, "LESS_THAN", signed, gi.outputs["Offset"], links).outputs[0]
+    outward = vector_math(nodes, "SCALE", d, None, links=links)
     links.new(sign, outward.inputs["Scale"])
-    outward = _vmath(nodes, "NORMALIZE", outward.outputs[0], links=links).outputs[0]
+    outward = vector_math(nodes, "NORMALIZE", outward.outputs[0], links=links).outputs[0]
     # on the surface (d = 0) use the normal
-    tiny = _math(nodes, "LESS_THAN", dist, 1e-9, links).outputs[0]
+    tiny = float_math(nodes, "LESS_THAN", dist, 1e-9, links).outputs[0]
     mix = nodes.new("GeometryNodeSwitch")
     mix.input_type = "VECTOR"
     cmp = nodes.new("FunctionNodeCompare")
@@ -135,9 +117,9 @@ def node_group():
     links.new(cmp.outputs[0], mix.inputs[0])
     links.new(outward, mix.inputs[1])
     links.new(n, mix.inputs[2])
-    scaled = _vmath(nodes, "SCALE", mix.outputs[0], None, links=links)
+    scaled = vector_math(nodes, "SCALE", mix.outputs[0], None, links=links)
     links.new(gi.outputs["Offset"], scaled.inputs["Scale"])
-    target = _vmath(nodes, "ADD", q, scaled.outputs[0], links=links).outputs[0]
+    target = vector_math(nodes, "ADD", q, scaled.outputs[0], links=links).outputs[0]
 
     surface = nodes.new("GeometryNodeInputNamedAttribute")
     surface.data_type = "BOOLEAN"

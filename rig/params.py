@@ -1,20 +1,18 @@
-"""Parameters of a hand (``armature.nimble``): what the property update callbacks do, and
-``set_hand_params`` for scripts."""
+"""Parameters of a hand (``armature.nimble``): what the pose, shape, measurement, corrective
+and collision property updates do, and ``set_hand_params`` for scripts. (The α and wrinkle
+updates call ``rendering`` from ``panels/properties.py``.)"""
 
 import numpy as np
 
 import bpy
 
 from ..nimble_addon.constants import N_APPEARANCE_PCA, N_POSE_PCA, N_SHAPE_PCA
+from ..nimble_addon.parameters import one_hand_vector
 from . import pose as pose_mod
 from . import shape as shape_mod
-from .hand import COLLISION_MODIFIER, hand_meshes
+from .collision import MODIFIER_NAME as COLLISION_MODIFIER
 from .models import get_model
-from .util import tag_hand
-
-
-def _report(arm, what, exc):
-    print(f"NIMBLE: {arm.name}: could not {what}: {exc}")
+from .util import hand_meshes, tag_hand
 
 
 # --------------------------------------------------------------------------- callbacks
@@ -25,7 +23,7 @@ def on_pose_changed(arm):
     try:
         pose_mod.apply_theta(arm)
     except Exception as exc:  # noqa: BLE001 - an update callback must not raise
-        _report(arm, "apply the pose", exc)
+        print(f"NIMBLE: {arm.name}: could not apply the pose: {exc}")
     tag_hand(arm)
 
 
@@ -36,38 +34,8 @@ def on_shape_changed(arm):
     try:
         shape_mod.update_rest_joints(arm)
     except Exception as exc:  # noqa: BLE001
-        _report(arm, "move the joints", exc)
-    sync_semantic_from_beta(arm)
-    tag_hand(arm)
-
-
-def on_alpha_changed(arm):
-    if arm.nimble.suppress_updates:
-        return
-    try:
-        from ..rendering import material as rmat
-    except ImportError:
-        rmat = None
-    fn = getattr(rmat, "on_alpha_changed", None)
-    if fn is not None:
-        try:
-            fn(arm)
-        except Exception as exc:  # noqa: BLE001
-            _report(arm, "update the skin material", exc)
-    tag_hand(arm)
-
-
-def on_wrinkles_changed(arm):
-    try:
-        from ..rendering import wrinkles
-    except ImportError:
-        wrinkles = None
-    fn = getattr(wrinkles, "set_wrinkles", None)
-    if fn is not None:
-        try:
-            fn(arm, bool(arm.nimble.use_wrinkles))
-        except Exception as exc:  # noqa: BLE001
-            _report(arm, "toggle wrinkles", exc)
+        print(f"NIMBLE: {arm.name}: could not move the joints: {exc}")
+    shape_mod.sync_semantic_from_beta(arm)
     tag_hand(arm)
 
 
@@ -93,56 +61,18 @@ def on_collision_changed(arm):
     tag_hand(arm, meshes=True)
 
 
-def semantic_info(arm):
-    """(names, matrix (20, n), offset (20,)) of the hand's model, or None."""
-    try:
-        sem = get_model(arm.nimble.model_path).shape_semantic
-    except Exception:  # noqa: BLE001
-        return None
-    if not sem:
-        return None
-    m = np.asarray(sem["matrix"], dtype=np.float64)
-    return tuple(sem["names"]), m, np.asarray(sem["offset"], dtype=np.float64)
-
-
-def sync_semantic_from_beta(arm):
-    info = semantic_info(arm)
-    if info is None:
-        return
-    names, m, off = info
-    n = min(len(names), len(arm.nimble.semantic))
-    values = np.linalg.lstsq(m[:, :n], np.array(arm.nimble.beta) - off, rcond=None)[0]
-    props = arm.nimble
-    was = props.suppress_updates
-    props.suppress_updates = True
-    try:
-        sem = list(props.semantic)
-        sem[:n] = values.tolist()
-        props.semantic = sem
-    finally:
-        props.suppress_updates = was
-
-
 def on_semantic_changed(arm):
+    """The measurement sliders changed: set β through the model's regressor."""
     if arm.nimble.suppress_updates:
         return
-    info = semantic_info(arm)
-    if info is None:
+    names = shape_mod.semantic_names(arm)
+    if not names:
         return
-    names, m, off = info
-    n = min(len(names), len(arm.nimble.semantic))
-    beta = m[:, :n] @ np.array(arm.nimble.semantic[:n]) + off
-    set_hand_params(arm, beta=beta)
+    model = get_model(arm.nimble.model_path)
+    set_hand_params(arm, beta=model.beta_from_semantic(arm.nimble.semantic[: len(names)]))
 
 
 # --------------------------------------------------------------------------- scripts
-def _vector(value, n, name):
-    arr = np.asarray(value, dtype=np.float64).reshape(-1)
-    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: expected {n} finite numbers, got shape {arr.shape}")
-    return arr.tolist()
-
-
 def set_hand_params(arm, theta=None, beta=None, alpha=None, root_rotation=None, update=True):
     """Set any of θ (30), β (20), α (10) and the root rotation (3, axis-angle, model frame) of
     a hand, pose / reshape it once, and (with ``update``) evaluate the depsgraph so evaluated
@@ -152,13 +82,13 @@ def set_hand_params(arm, theta=None, beta=None, alpha=None, root_rotation=None, 
     props.suppress_updates = True
     try:
         if theta is not None:
-            props.theta = _vector(theta, N_POSE_PCA, "theta")
+            props.theta = one_hand_vector("theta", theta, N_POSE_PCA).tolist()
         if root_rotation is not None:
-            props.root_rotation = _vector(root_rotation, 3, "root_rotation")
+            props.root_rotation = one_hand_vector("root_rotation", root_rotation, 3).tolist()
         if beta is not None:
-            props.beta = _vector(beta, N_SHAPE_PCA, "beta")
+            props.beta = one_hand_vector("beta", beta, N_SHAPE_PCA).tolist()
         if alpha is not None:
-            props.alpha = _vector(alpha, N_APPEARANCE_PCA, "alpha")
+            props.alpha = one_hand_vector("alpha", alpha, N_APPEARANCE_PCA).tolist()
     finally:
         props.suppress_updates = was
     if not was:
@@ -167,7 +97,9 @@ def set_hand_params(arm, theta=None, beta=None, alpha=None, root_rotation=None, 
         if beta is not None:
             on_shape_changed(arm)
         if alpha is not None:
-            on_alpha_changed(arm)
+            # re-assigned so that the α property's own update (panels/properties.py) rewrites
+            # the skin material: the rig does not depend on the rendering code
+            props.alpha = props.alpha[:]
     tag_hand(arm)
     if update:
         bpy.context.view_layer.update()

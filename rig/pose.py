@@ -9,67 +9,30 @@ N_b = C^T O_b.
 
 import numpy as np
 
-from ..nimble_addon.constants import BONE_NAMES, N_BONES
-from ..nimble_addon.rotations import aa_to_matrix, matrix_to_aa, matrix_to_quat, quat_to_matrix
-from .models import C, get_model
-
-#: Quadratic monomials of a quaternion (w, x, y, z), in the order used below.
-MONOMIALS = ("ww", "xx", "yy", "zz", "wx", "wy", "wz", "xy", "xz", "yz")
-
-
-def _rotation_monomials():
-    """(3, 3, 10): coefficients of M(q)_ij over MONOMIALS (homogeneous form, exact for
-    unit quaternions)."""
-    m = np.zeros((3, 3, 10))
-    idx = {name: i for i, name in enumerate(MONOMIALS)}
-
-    def put(i, j, **terms):
-        for name, c in terms.items():
-            m[i, j, idx[name]] += c
-
-    put(0, 0, ww=1, xx=1, yy=-1, zz=-1)
-    put(0, 1, xy=2, wz=-2)
-    put(0, 2, xz=2, wy=2)
-    put(1, 0, xy=2, wz=2)
-    put(1, 1, ww=1, xx=-1, yy=1, zz=-1)
-    put(1, 2, yz=2, wx=-2)
-    put(2, 0, xz=2, wy=-2)
-    put(2, 1, yz=2, wx=2)
-    put(2, 2, ww=1, xx=-1, yy=-1, zz=1)
-    return m
-
-
-_M_MONO = _rotation_monomials()
-_IDENTITY_MONO = np.array([1, 1, 1, 1, 0, 0, 0, 0, 0, 0], dtype=np.float64)
-
+from ..nimble_addon.constants import N_BONES
+from ..nimble_addon.armature import bone_quats_to_model, model_to_bone_quats
+from ..nimble_addon.rotations import aa_to_matrix, matrix_to_aa
+from ..nimble_addon.pose_controls import apply_controls
+from . import side as side_mod
+from .models import get_model
 
 def bone_orientations(arm):
     """(20, 3, 3) rest orientations O_b (armature space) of the hand's bones."""
     bones = arm.data.bones
-    return np.array([np.array(bones[name].matrix_local)[:3, :3] for name in BONE_NAMES])
-
-
-def model_to_bone_quats(orient, rotations):
-    """orient (20, 3, 3), rotations R_b (20, 3, 3) model frame -> quaternions (20, 4)."""
-    n = C.T @ np.asarray(orient)  # N_b = C^T O_b; Q_b = N_b^T R_b N_b (plain matmuls: the
-    return matrix_to_quat(np.swapaxes(n, 1, 2) @ rotations @ n)  # 5-operand einsum was ~1 ms)
-
-
-def bone_quats_to_model(orient, quats):
-    """orient (20, 3, 3), quaternions (20, 4) -> model-frame rotations R_b (20, 3, 3)."""
-    n = np.einsum("ji,bjk->bik", C, orient)  # N_b = C^T O_b
-    return np.einsum("bij,bjk,blk->bil", n, quat_to_matrix(quats), n)
+    return np.array([np.array(bones[name].matrix_local)[:3, :3]
+                     for name in side_mod.bone_names(arm)])
 
 
 def current_quats(arm):
     """(20, 4) pose-bone quaternions (as set, not normalized)."""
     pbs = arm.pose.bones
-    return np.array([tuple(pbs[name].rotation_quaternion) for name in BONE_NAMES])
+    return np.array([tuple(pbs[name].rotation_quaternion) for name in side_mod.bone_names(arm)])
 
 
 def current_pose_aa(arm):
     """(20, 3) model axis-angles of the hand's current (original, not evaluated) bone pose."""
-    return matrix_to_aa(bone_quats_to_model(bone_orientations(arm), current_quats(arm)))
+    return matrix_to_aa(bone_quats_to_model(bone_orientations(arm), current_quats(arm),
+                                            side_mod.axes(arm)))
 
 
 def evaluated_pose_aa(arm, depsgraph):
@@ -78,7 +41,7 @@ def evaluated_pose_aa(arm, depsgraph):
     ev = arm.evaluated_get(depsgraph)
     bones, pbs = ev.data.bones, ev.pose.bones
     local = []
-    for name in BONE_NAMES:
+    for name in side_mod.bone_names(arm):
         b, pb = bones[name], pbs[name]
         mp = np.array(pb.matrix)
         if pb.parent is not None:
@@ -89,7 +52,7 @@ def evaluated_pose_aa(arm, depsgraph):
         r = m[:3, :3]
         u, _, vt = np.linalg.svd(r)  # strip float noise (and any scale)
         local.append(u @ vt)
-    n = np.einsum("ji,bjk->bik", C, bone_orientations(arm))
+    n = np.einsum("ji,bjk->bik", side_mod.axes(arm), bone_orientations(arm))
     rot = np.einsum("bij,bjk,blk->bil", n, np.array(local), n)
     return matrix_to_aa(rot)
 
@@ -98,7 +61,7 @@ def set_bone_quats(arm, quats, keep_hemisphere=True):
     """Write (20, 4) quaternions to the pose bones (rotation mode QUATERNION). With
     keep_hemisphere each is negated if that brings it closer to the bone's current value."""
     pbs = arm.pose.bones
-    for name, q in zip(BONE_NAMES, quats):
+    for name, q in zip(side_mod.bone_names(arm), quats):
         pb = pbs[name]
         if pb.rotation_mode != "QUATERNION":
             pb.rotation_mode = "QUATERNION"
@@ -110,14 +73,20 @@ def set_bone_quats(arm, quats, keep_hemisphere=True):
 def set_pose_aa(arm, pose_aa):
     """Pose the bones from model axis-angles (20, 3) (row 0 is the root)."""
     rot = aa_to_matrix(np.asarray(pose_aa, dtype=np.float64).reshape(N_BONES, 3))
-    set_bone_quats(arm, model_to_bone_quats(bone_orientations(arm), rot))
+    set_bone_quats(arm, model_to_bone_quats(bone_orientations(arm), rot, side_mod.axes(arm)))
 
 
 def theta_pose_aa(arm):
-    """(20, 3) pose axis-angles for the hand's θ and root rotation properties."""
+    """(20, 3) pose axis-angles for the hand's θ, root rotation and semantic pose controls."""
     props = arm.nimble
     model = get_model(props.model_path)
-    return model.theta_to_pose_aa(np.array(props.theta), np.array(props.root_rotation))[0]
+    aa = model.theta_to_pose_aa(np.array(props.theta), np.array(props.root_rotation))[0]
+    values = np.array(getattr(props, "pose_controls", ()))
+    if values.size and np.any(values != 0):
+        from .controls import control_matrix_for
+
+        aa = apply_controls(aa, values, control_matrix_for(arm))
+    return aa
 
 
 def apply_theta(arm):
@@ -126,38 +95,6 @@ def apply_theta(arm):
 
 
 # --------------------------------------------------------------------------- correctives
-def feature_coefficients(orient):
-    """(19, 9, 10): feature k = 9 (b - 1) + 3 a + c, i.e. (R_b - I)[a, c], as a quadratic form
-    over MONOMIALS of bone b's quaternion (bones 1..19)."""
-    n = np.einsum("ji,bjk->bik", C, orient[1:])  # (19, 3, 3)
-    coef = np.einsum("bai,bcj,ijm->bacm", n, n, _M_MONO)
-    coef -= np.eye(3)[None, :, :, None] * _IDENTITY_MONO
-    return coef.reshape(N_BONES - 1, 9, 10)
-
-
-def feature_expression(coef, tol=1e-10):
-    """A simple-expression string (variables w, x, y, z) for one feature's 10 coefficients."""
-    terms = []
-    for c, name in zip(coef, MONOMIALS):
-        if abs(c) <= tol:
-            continue
-        body = f"{abs(c):.12f}*{name[0]}*{name[1]}"
-        terms.append(("-" if c < 0 else "+", body))
-    if not terms:
-        return "0.0"
-    sign, body = terms[0]
-    out = ("-" if sign == "-" else "") + body
-    for sign, body in terms[1:]:
-        out += f" {sign} {body}"
-    return out
-
-
-def corrective_name(k):
-    b, rest = divmod(k, 9)
-    a, c = divmod(rest, 3)
-    return f"pose_{BONE_NAMES[b + 1]}_{a}{c}"
-
-
 def key_value_path(key, key_block):
     """Driver path of a shape key's value by *index*: the depsgraph resolves a driver's path on
     every evaluation, and by name that is a string search through all key blocks (with ~500
@@ -183,9 +120,9 @@ def add_corrective_driver(key_block, arm, bone_name, expression, index=None):
         t.bone_target = bone_name
         t.transform_type = f"ROT_{comp}"
         t.rotation_mode = "QUATERNION"
-        # LOCAL_SPACE: the bone's own rotation channel (keys, drivers, hand posing). Measured
-        # on bpy 5.0.1: TRANSFORM_SPACE does not see a Copy Rotation constraint's result
-        # either, so constraint-posed bones need a visual-keying bake (docs/RIG.md).
+        # LOCAL_SPACE: the bone's evaluated rotation relative to its parent and rest frame,
+        # after keys, drivers, constraints and IK (tests/test_rig_ik_controls.py poses the
+        # fingers by IK); TRANSFORM_SPACE would read the channel before constraints.
         t.transform_space = "LOCAL_SPACE"
     drv.expression = expression
     return fc

@@ -19,6 +19,21 @@ def hand_of(obj):
     return None
 
 
+def active_hand(context):
+    """The hand of the active object (see ``hand_of``), or None."""
+    return hand_of(context.active_object)
+
+
+def hand_meshes(arm):
+    """{tissue: mesh object} for a hand armature (its children with a ``nimble_tissue``)."""
+    return {c["nimble_tissue"]: c for c in arm.children if "nimble_tissue" in c}
+
+
+def find_hands(scene):
+    """All NIMBLE hand armatures in ``scene``."""
+    return [o for o in scene.objects if is_hand(o)]
+
+
 def tag_hand(arm, meshes=False):
     """Tag the armature so the drivers that read it (shape keys) re-run after a property
     write. Not 'TIME': that would re-evaluate the armature's action and override a pose just

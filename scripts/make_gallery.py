@@ -9,12 +9,11 @@ Writes docs/images/gallery/<id>.png (+ .json annotations), docs/images/gallery.p
 
 import argparse
 import json
-import struct
 import sys
-import zlib
 from pathlib import Path
 
 import numpy as np
+from PIL import Image  # a build requirement (requirements-build.txt)
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "rendering"))
@@ -28,19 +27,6 @@ JOB = {
     "hdri_strength": [0.9, 1.2], "collision": True,
     "forearm_clearance_deg": 75.0,
 }
-
-
-def write_png(path, rgb8):
-    h, w, _ = rgb8.shape
-    raw = b"".join(b"\x00" + rgb8[y].tobytes() for y in range(h))
-
-    def chunk(tag, data):
-        return struct.pack(">I", len(data)) + tag + data + struct.pack(
-            ">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
-
-    Path(path).write_bytes(b"\x89PNG\r\n\x1a\n"
-                           + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-                           + chunk(b"IDAT", zlib.compress(raw, 9)) + chunk(b"IEND", b""))
 
 
 def read_png_bpy(path):
@@ -76,7 +62,7 @@ def main(argv=None):
         return code
     tiles = [read_png_bpy(gallery / f"{i:06d}.png") for i in range(8)]
     rows = [np.concatenate(tiles[r * 4:(r + 1) * 4], axis=1) for r in range(2)]
-    write_png(out_dir / "gallery.png", np.concatenate(rows, axis=0))
+    Image.fromarray(np.concatenate(rows, axis=0)).save(out_dir / "gallery.png")
     args = ["render", "--out", str(out_dir / "xray.png"), "--view", "xray", "--preset", "preview",
             "--resolution", str(2 * a.size), str(2 * a.size), "--samples", str(a.samples),
             "--hdri", "studio", "--azimuth", "-80", "--elevation", "55", "--theta", "0.5",

@@ -32,6 +32,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from PIL import Image  # a build requirement (requirements-build.txt)
 
 ROOT = Path(__file__).resolve().parents[1]
 UNIT_CD_M2 = 10_000.0  # one pixel unit = 10 000 cd/m^2
@@ -72,8 +73,12 @@ def directions(width, height):
     phi = (0.5 - u) * 2 * np.pi
     theta = v * np.pi
     st = np.sin(theta)
-    d = np.stack(np.broadcast_arrays(st[:, None] * np.cos(phi)[None], st[:, None] * np.sin(phi)[None],
-                                     np.cos(theta)[:, None]), axis=-1)
+    d = np.stack(
+        np.broadcast_arrays(
+            st[:, None] * np.cos(phi)[None], st[:, None] * np.sin(phi)[None], np.cos(theta)[:, None]
+        ),
+        axis=-1,
+    )
     omega = (2 * np.pi / width) * (np.pi / height) * st[:, None] * np.ones((1, width))
     return d, omega
 
@@ -203,7 +208,8 @@ def make_outdoor(width, height, sun_azimuth=60.0, sun_elevation=35.0, turbidity=
 
 def make_interior(width, height):
     d, _ = directions(width, height)
-    # Room relative to the viewpoint (metres): walls at x = +-2.5, y = -2 / +3, floor -1, ceiling 1.7.
+    # Room relative to the viewpoint (metres): walls at x = +-2.5, y = -2 / +3, floor -1,
+    # ceiling 1.7.
     lo = np.array([-2.5, -2.0, -1.0])
     hi = np.array([2.5, 3.0, 1.7])
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -301,23 +307,6 @@ def build(width=1024, height=512):
     return out
 
 
-def write_png(path, rgb8):
-    """Minimal PNG writer (8-bit RGB, no dependencies beyond zlib)."""
-    import struct
-    import zlib
-
-    h, w, _ = rgb8.shape
-    raw = b"".join(b"\x00" + rgb8[y].tobytes() for y in range(h))
-
-    def chunk(tag, data):
-        return struct.pack(">I", len(data)) + tag + data + struct.pack(
-            ">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
-
-    png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-    png += chunk(b"IDAT", zlib.compress(raw, 9)) + chunk(b"IEND", b"")
-    Path(path).write_bytes(png)
-
-
 def preview(maps, path, width=512):
     """The maps stacked, exposed by their calibrated strength, Reinhard-tone-mapped, sRGB."""
     rows = []
@@ -329,7 +318,7 @@ def preview(maps, path, width=512):
         x = x / (1.0 + x)
         srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
         rows.append((np.clip(srgb, 0, 1) * 255 + 0.5).astype(np.uint8))
-    write_png(path, np.concatenate(rows, axis=0))
+    Image.fromarray(np.concatenate(rows, axis=0)).save(path)
 
 
 def main(argv=None):
@@ -360,7 +349,11 @@ def main(argv=None):
         meta[name] = info
         print(f"{name}: {(out / info['file']).stat().st_size / 1e3:.0f} kB, strength "
               f"{info['strength']:.4g}, max illuminance {info['illuminance_max_lux']:.0f} lx")
-    (out / "hdri.json").write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    # The catalogue also lists the photographed maps (scripts/convert_pmndrs_hdris.py): keep them.
+    cat_path = out / "hdri.json"
+    cat = json.loads(cat_path.read_text()) if cat_path.is_file() else {}
+    cat.update(meta)
+    cat_path.write_text(json.dumps(cat, indent=1, sort_keys=True) + "\n")
     if args.preview:
         preview(maps, args.preview)
         print(f"preview: {args.preview}")

@@ -43,12 +43,12 @@ def main(argv=None):
 
     addon = install_and_enable(build_zip(tempfile.mkdtemp(prefix="nimble_zip_")))
     params = importlib.import_module(addon.__name__ + ".rig.params")
-    hand = importlib.import_module(addon.__name__ + ".rig.hand")
+    util = importlib.import_module(addon.__name__ + ".rig.util")
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj)
     assert bpy.ops.nimble.add_hand(model_path=args.model) == {"FINISHED"}
     arm = bpy.context.view_layer.objects.active
-    meshes = hand.hand_meshes(arm)
+    meshes = util.hand_meshes(arm)
     for tissue in ("muscle", "bone"):
         meshes[tissue].hide_render = True
     skin = meshes["skin"]

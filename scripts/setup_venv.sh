@@ -4,12 +4,17 @@
 #   bash scripts/setup_venv.sh           # the add-on's requirements (requirements.txt)
 #   bash scripts/setup_venv.sh --build   # + the model-building tools (requirements-build.txt),
 #                                        #   which the tests of those tools need
+#   bash scripts/setup_venv.sh --cluster # + ray (requirements-cluster.txt), for the Ray runner
 set -euo pipefail
 cd "$(dirname "$0")/.."
 reqs=(requirements.txt)
-if [ "${1:-}" = "--build" ]; then
-  reqs+=(requirements-build.txt)
-fi
+for arg in "$@"; do
+  case "$arg" in
+    --build) reqs+=(requirements-build.txt) ;;
+    --cluster) reqs+=(requirements-cluster.txt) ;;  # ray, for scripts/ray_batch.py
+    *) echo "error: unknown option $arg (--build, --cluster)" >&2; exit 2 ;;
+  esac
+done
 PY="${PYTHON:-}"
 if [ -z "$PY" ]; then
   for cand in python3.11 python3; do

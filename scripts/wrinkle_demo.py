@@ -1,4 +1,4 @@
-"""The wrinkle demonstration (issue 8): the packaged hand's thumb adducts (library pose
+"""The wrinkle demonstration: the packaged hand's thumb adducts (library pose
 ``flat`` -> ``thumb_adduction``), the skin is simulated as cloth, and the purlicue is rendered
 without and with the wrinkles: docs/images/wrinkles_before.png and wrinkles_after.png.
 
@@ -12,7 +12,6 @@ the simulation time per frame as one JSON line.
 import argparse
 import importlib.util
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -76,8 +75,11 @@ def setup_render(scene, arm, size, samples):
     from mathutils import Vector
 
     from nimble_hand.nimble_addon import wrinkle_weights as ww
+    from nimble_hand.nimble_addon.constants import blender_to_model
+    from nimble_hand.nimble_addon.mesh import vertex_normals
     from nimble_hand.rendering import camera as rcam
     from nimble_hand.rendering import wrinkles as W
+    from nimble_hand.rig.util import hand_meshes
 
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
@@ -87,7 +89,8 @@ def setup_render(scene, arm, size, samples):
     scene.render.resolution_percentage = 100
     scene.render.film_transparent = False
     scene.view_settings.view_transform = "AgX"
-    meshes = W.hand_meshes(arm)
+
+    meshes = hand_meshes(arm)
     for tissue, obj in meshes.items():
         obj.hide_render = tissue != "skin"
     try:
@@ -108,11 +111,11 @@ def setup_render(scene, arm, size, samples):
     skin = meshes["skin"]
     scene.frame_set(scene.frame_end)
     co = W.evaluated_co(skin)
-    rest = W.to_model(W.rest_skin(arm, skin))
-    joints = W.to_model(W.rest_joints(arm))
+    rest = blender_to_model(W.rest_skin(arm, skin))
+    joints = blender_to_model(W.rest_joints(arm))
     near = ww.purlicue_region(rest, joints, radius=28.0)
     faces = W._faces(skin.data)
-    normals = ww.vertex_normals(co, faces)
+    normals = vertex_normals(co, faces)
     web = ww.purlicue_region(rest, joints, radius=10.0)
     n = normals[web].mean(axis=0)
     n /= np.linalg.norm(n)
@@ -185,6 +188,7 @@ def main(argv=None):
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     load_addon_once()
+    from nimble_hand.rendering import wrinkle_bake as WB
     from nimble_hand.rendering import wrinkles as W
 
     arm = adduction_hand(args.frames, args.model)
@@ -198,7 +202,7 @@ def main(argv=None):
     if overrides:
         W.enable_wrinkles(arm, **overrides)
     t0 = time.perf_counter()
-    W.bake_wrinkles(arm, 1, args.frames)
+    WB.bake_wrinkles(arm, 1, args.frames)
     sim_s = time.perf_counter() - t0
     scene.frame_set(args.frames)
     cloth = W.evaluated_co(skin)
@@ -217,7 +221,7 @@ def main(argv=None):
         scene.frame_set(args.frames)
         render_to(scene, out / "wrinkles_before.png")
         arm.nimble.use_wrinkles = True
-        W.bake_wrinkles(arm, 1, args.frames)
+        WB.bake_wrinkles(arm, 1, args.frames)
         print("wrote", out / "wrinkles_before.png", out / "wrinkles_after.png")
     if args.blend:
         bpy.ops.wm.save_as_mainfile(filepath=str(Path(args.blend).resolve()))

@@ -17,10 +17,19 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PYTHON = sys.executable
-BLENDER_EXT = (Path(PYTHON).resolve().parents[1] / "lib" / "python3.11" / "site-packages" / "bpy"
-               / "5.0" / "scripts" / "addons_core" / "bl_pkg" / "cli" / "blender_ext.py")
-if not BLENDER_EXT.is_file():  # the venv's interpreter may be a symlink
-    BLENDER_EXT = ROOT / ".venv/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py"
+def _blender_ext():
+    """Blender's extension builder inside the running interpreter's bpy wheel (its folder is
+    named after the Blender version: bpy/5.0, bpy/4.5, bpy/4.2)."""
+    for prefix in (Path(sys.prefix), Path(PYTHON).resolve().parents[1], ROOT / ".venv"):
+        hits = sorted((prefix / "lib" / "python3.11" / "site-packages" / "bpy").glob(
+            "[0-9]*.[0-9]*/scripts/addons_core/bl_pkg/cli/blender_ext.py"))
+        if hits:
+            return hits[-1]
+    return (ROOT / ".venv/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli"
+            / "blender_ext.py")
+
+
+BLENDER_EXT = _blender_ext()
 MODULE = "bl_ext.user_default.nimble_hand"
 
 
@@ -33,7 +42,9 @@ def bpy_available():
         return True
 
 
-requires_bpy = pytest.mark.skipif(not bpy_available(), reason="bpy (Blender as a module) is not installed")
+requires_bpy = pytest.mark.skipif(
+    not bpy_available(), reason="bpy (Blender as a module) is not installed"
+)
 
 
 def build_zip(out_dir):
@@ -120,7 +131,10 @@ def run_fresh_blender(script, *, zip_path, args=(), timeout=240, user_dir=None):
     """)
     env = dict(os.environ)
     env["BLENDER_USER_RESOURCES"] = str(user_dir)
-    proc = subprocess.run([PYTHON, "-c", prelude + textwrap.dedent(script)], capture_output=True,
+    epilogue = (f"\nsys.path.insert(0, {str(ROOT / 'rendering')!r})\n"
+                "from run_cli import exit_process\nexit_process(0)\n")
+    proc = subprocess.run([PYTHON, "-c", prelude + textwrap.dedent(script) + epilogue],
+                          capture_output=True,
                           text=True, timeout=timeout, env=env, cwd=str(ROOT))
     results = [json.loads(line[len("@@RESULT@@"):]) for line in proc.stdout.splitlines()
                if line.startswith("@@RESULT@@")]
@@ -152,6 +166,22 @@ def clear_scene():
                 coll.remove(block)
     bpy.data.orphans_purge(do_recursive=True)
     bpy.context.scene.frame_set(1)
+
+
+@pytest.fixture
+def bpy_clean(addon):
+    """bpy with an empty scene, before and after the test."""
+    import bpy
+
+    clear_scene()
+    yield bpy
+    clear_scene()
+
+
+def add_hand(bpy, path, **kw):
+    """Add a hand from the model at ``path`` (operator keywords ``kw``); its armature."""
+    assert bpy.ops.nimble.add_hand(model_path=str(path), **kw) == {"FINISHED"}
+    return bpy.context.view_layer.objects.active
 
 
 def model_from_blender(co):

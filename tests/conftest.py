@@ -22,3 +22,14 @@ def toy_official_folder(tmp_path_factory):
     from toy_model import write_toy_official
 
     return write_toy_official(tmp_path_factory.mktemp("toy_official"), seed=0)
+
+
+@pytest.fixture(scope="session")
+def model():
+    """The packaged model, loaded once (tests that need another define their own ``model``)."""
+    from nimble_addon import PACKAGED_MODEL_PATH, load_model
+
+    if not PACKAGED_MODEL_PATH.is_file():
+        pytest.skip(f"packaged model not built ({PACKAGED_MODEL_PATH}); run "
+                    "python -m nimble_addon.build")
+    return load_model()

@@ -99,7 +99,8 @@ def reference_forward(d, theta=None, beta=None, root=None, trans=None, pose_aa=N
 
 
 def reference_textures(tex, alpha):
-    """One hand: {map: (H, W, 3)} from the authors' texture dict layout."""
+    """One hand: {map: (H, W, 3) RGB} from the authors' texture dict layout (whose texels
+    are BGR)."""
     out = {}
     for name, e in tex.items():
         mean = np.asarray(e["mean"], dtype=np.float64).reshape(-1)
@@ -107,5 +108,5 @@ def reference_textures(tex, alpha):
         std = np.asarray(e["std"], dtype=np.float64)
         m = mean + basis[:, :10] @ (np.asarray(alpha) * std[:10])
         side = int(round(math.sqrt(mean.size / 3)))
-        out[name] = np.clip(m, 0, 1).reshape(side, side, 3)
+        out[name] = np.clip(m, 0, 1).reshape(side, side, 3)[..., ::-1]
     return out

@@ -26,10 +26,16 @@ def _env(tmp_user=None):
     return env
 
 
+EPILOGUE = """
+from run_cli import exit_process
+exit_process(0)
+"""
+
+
 def run_blender(code, timeout=600):
     """Run ``code`` after PRELUDE (``ext`` = the extension, ``bpy`` imported) in a fresh
     process; returns (CompletedProcess, parsed JSON of the last stdout line or None)."""
-    src = PRELUDE + textwrap.dedent(code)
+    src = PRELUDE + textwrap.dedent(code) + EPILOGUE
     res = subprocess.run(["nice", "-n", "5", sys.executable, "-c", src], capture_output=True,
                          text=True, timeout=timeout, env=_env())
     data = None

@@ -1,4 +1,4 @@
-"""The appearance model (issue 5): the spectral skin model, the PCA maths, the tangent-space
+"""The appearance model: the spectral skin model, the PCA maths, the tangent-space
 convention, and -- when the packaged model has textures -- the shipped texture spaces.
 
 Core tests, no bpy. The packaged-model checks skip (with the reason) until
@@ -23,7 +23,9 @@ def _lab(rgb_linear):
 
     xyz = colour.RGB_to_XYZ(rgb_linear, colour.RGB_COLOURSPACES["sRGB"],
                             illuminant=colour.RGB_COLOURSPACES["sRGB"].whitepoint)
-    return colour.XYZ_to_Lab(xyz, colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"])
+    return colour.XYZ_to_Lab(
+        xyz, colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
+    )
 
 
 def test_white_normalisation_and_reflectance_range():
@@ -114,7 +116,9 @@ def test_loo_rmse_matches_brute_force():
     rng = np.random.default_rng(1)
     H, W, h, w, n, k = 16, 12, 4, 3, 7, 4
     proj = pca.Projector((H, W), (h, w))
-    xs = rng.normal(size=(n, H, W, 3)) * 0.1 + upsample_bilinear(rng.normal(size=(n, h, w, 3)), H, W)
+    xs = rng.normal(size=(n, H, W, 3)) * 0.1 + upsample_bilinear(
+        rng.normal(size=(n, h, w, 3)), H, W
+    )
     mean = xs.mean(0)
     zs = np.stack([proj.z(x) for x in xs])
     sq = np.array([((x - mean) ** 2).sum() for x in xs])
@@ -180,7 +184,9 @@ def test_height_ramps_give_the_expected_tangent_space_normals(flip_v):
 
 def test_chart_mask_matches_rasterize():
     mesh = _quad_mesh()
-    np.testing.assert_array_equal(raster.chart_mask(mesh.uv, mesh.uv_f, 50), raster.rasterize(mesh, 50).mask)
+    np.testing.assert_array_equal(
+        raster.chart_mask(mesh.uv, mesh.uv_f, 50), raster.rasterize(mesh, 50).mask
+    )
 
 
 # ------------------------------------------------------------------ the shipped texture spaces
@@ -251,7 +257,9 @@ def test_luminance_spans_light_to_dark_skin(packaged, skin_mask):
 
 def test_values_finite_in_range_and_normals_unit(packaged, skin_mask):
     rng = np.random.default_rng(3)
-    alpha = np.vstack([np.zeros(10), rng.standard_normal((2, 10)), 2.5 * rng.standard_normal((1, 10))])
+    alpha = np.vstack(
+        [np.zeros(10), rng.standard_normal((2, 10)), 2.5 * rng.standard_normal((1, 10))]
+    )
     rr, cc = np.nonzero(skin_mask)
     pick = rng.choice(len(rr), 50000, replace=False)
     for name, space in packaged.textures_space.items():
@@ -315,7 +323,10 @@ def test_regions_on_the_source_hand():
     reg = anatomy.region_masks(an)
     m = r.mask
     # the palm side faces the palm normal; the thumb tip sits on the palm side of the hand
-    assert (an.q[..., 2][m][reg["palm"][m] > 0.9]).mean() > (an.q[..., 2][m][reg["dorsum"][m] > 0.9]).mean()
+    assert (
+        (an.q[..., 2][m][reg["palm"][m] > 0.9]).mean()
+        > (an.q[..., 2][m][reg["dorsum"][m] > 0.9]).mean()
+    )
     assert an.frame.coords(mesh.joints[4])[2] > 0
     # palm and dorsum each cover a good share of the skin; nails are small and dorsal
     assert 0.25 < reg["palm"][m].mean() < 0.75

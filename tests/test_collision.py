@@ -68,9 +68,15 @@ def toy(dent=18.0):
     # dent: skin vertices near +x are pulled inwards to x = 25 - dent (inside the cube)
     near = S[:, 0] > 22.0
     S[near, 0] = np.minimum(S[near, 0], 25.0 - dent + 0.2 * (S[near, 0] - 22.0))
-    model = SimpleNamespace(bone_v_sep=0, skin_v_sep=len(X), skin_v_surface_mask=np.ones(len(S), bool),
-                            skin_f=SF, muscle_tets=T, muscle_group=np.zeros(len(X), np.int64),
-                            muscle_f=MF)
+    model = SimpleNamespace(
+        bone_v_sep=0,
+        skin_v_sep=len(X),
+        skin_v_surface_mask=np.ones(len(S), bool),
+        skin_f=SF,
+        muscle_tets=T,
+        muscle_group=np.zeros(len(X), np.int64),
+        muscle_f=MF,
+    )
     return model, X, S
 
 

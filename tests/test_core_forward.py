@@ -27,7 +27,7 @@ def test_rest_pose_reproduces_shaped_template(model):
     rng = _rng(1)
     beta = rng.normal(size=20)
     zero_pose = np.zeros((20, 3))
-    out = model.forward(pose_aa=zero_pose, beta=beta)
+    out = model.forward(dtype=np.float64, pose_aa=zero_pose, beta=beta)
     # all_pbs @ (R - I) vanishes at R = I, and identity transforms leave v_shaped as it is.
     beta_real = beta * model.shape_pm_std[:20] + model.shape_pm_mean[:20]
     shaped = model.vert + (model.shape_basis[:20].T @ beta_real).reshape(-1, 3)
@@ -37,7 +37,7 @@ def test_rest_pose_reproduces_shaped_template(model):
 
 def test_joints_are_regressed_from_bone_vertices(model):
     beta = _rng(2).normal(size=20)
-    out = model.forward(pose_aa=np.zeros((20, 3)), beta=beta)
+    out = model.forward(dtype=np.float64, pose_aa=np.zeros((20, 3)), beta=beta)
     expected = model.jreg_bone @ out.bone_v[0]
     np.testing.assert_allclose(out.rest_joints[0], expected, atol=1e-9)
 
@@ -47,9 +47,14 @@ def test_single_bone_vertices_move_rigidly(model):
     theta, beta = rng.normal(size=30), rng.normal(size=20)
     # Rigid only without correctives: drop them for this check.
     rigid = nimble_addon.NimbleModel(**{**model.__dict__, "all_pbs": np.zeros_like(model.all_pbs)})
-    rest = rigid.forward(pose_aa=np.zeros((20, 3)), beta=beta).vertices[0]
-    posed = rigid.forward(theta=theta, beta=beta, root_rotation=rng.normal(size=3),
-                          translation=rng.normal(size=3) * 20).vertices[0]
+    rest = rigid.forward(dtype=np.float64, pose_aa=np.zeros((20, 3)), beta=beta).vertices[0]
+    posed = rigid.forward(
+        dtype=np.float64,
+        theta=theta,
+        beta=beta,
+        root_rotation=rng.normal(size=3),
+        translation=rng.normal(size=3) * 20,
+    ).vertices[0]
     one_hot = np.flatnonzero(np.isclose(model.all_sw.max(axis=1), 1.0))
     by_joint = model.all_sw[one_hot].argmax(axis=1)
     assert len(np.unique(by_joint)) == 20
@@ -60,7 +65,9 @@ def test_single_bone_vertices_move_rigidly(model):
         np.testing.assert_allclose(d_posed, d_rest, atol=1e-9)
         # ... and it really is a rotation (not a reflection): signed volume kept.
         a, b, c, d = idx[:4]
-        vol = lambda p: np.linalg.det(np.stack([p[b] - p[a], p[c] - p[a], p[d] - p[a]]))
+        def vol(p):
+            return np.linalg.det(np.stack([p[b] - p[a], p[c] - p[a], p[d] - p[a]]))
+
         assert np.isclose(vol(posed), vol(rest), atol=1e-6)
 
 
@@ -69,11 +76,11 @@ def test_batch_equals_items(model):
     b = 5
     args = dict(theta=rng.normal(size=(b, 30)), beta=rng.normal(size=(b, 20)),
                 root_rotation=rng.normal(size=(b, 3)), translation=rng.normal(size=(b, 3)))
-    batch = model.forward(**args)
+    batch = model.forward(dtype=np.float64, **args)
     assert batch.vertices.shape == (b, model.n_vertices, 3)
     assert batch.joints.shape == (b, 25, 3)
     for i in range(b):
-        one = model.forward(**{k: v[i] for k, v in args.items()})
+        one = model.forward(dtype=np.float64, **{k: v[i] for k, v in args.items()})
         assert one.vertices.shape[0] == 1
         np.testing.assert_allclose(one.vertices[0], batch.vertices[i], atol=1e-9)
         np.testing.assert_allclose(one.joints[0], batch.joints[i], atol=1e-9)
@@ -83,27 +90,32 @@ def test_batch_of_one_broadcasts(model):
     rng = _rng(5)
     beta = rng.normal(size=20)
     theta = rng.normal(size=(3, 30))
-    out = model.forward(theta=theta, beta=beta)
+    out = model.forward(dtype=np.float64, theta=theta, beta=beta)
     for i in range(3):
-        np.testing.assert_allclose(out.vertices[i], model.forward(theta=theta[i], beta=beta).vertices[0])
+        np.testing.assert_allclose(
+            out.vertices[i], model.forward(dtype=np.float64, theta=theta[i], beta=beta).vertices[0]
+        )
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_vectorized_agrees_with_slow_reference(model, raw, seed):
+@pytest.mark.parametrize("dtype, tol", [(np.float64, 1e-6), (np.float32, 1e-3)])
+def test_vectorized_agrees_with_slow_reference(model, raw, seed, dtype, tol):
     rng = _rng(10 + seed)
     theta, beta = rng.normal(size=30), rng.normal(size=20)
     root, trans = rng.normal(size=3) * 0.7, rng.normal(size=3) * 15
-    out = model.forward(theta=theta, beta=beta, root_rotation=root, translation=trans)
+    out = model.forward(dtype=dtype, theta=theta, beta=beta, root_rotation=root,
+                        translation=trans)
+    assert out.vertices.dtype == dtype and out.joints.dtype == dtype
     ref_v, ref_j = reference_forward(raw, theta, beta, root, trans)
-    assert np.abs(out.vertices[0] - ref_v).max() < 1e-6
-    assert np.abs(out.joints[0] - ref_j).max() < 1e-6
+    assert np.abs(out.vertices[0] - ref_v).max() < tol
+    assert np.abs(out.joints[0] - ref_j).max() < tol
 
 
 def test_pose_aa_bypasses_pca_and_root_rotation_replaces_row0(model, raw):
     rng = _rng(20)
     aa = rng.normal(size=(20, 3)) * 0.5
     root = rng.normal(size=3)
-    out = model.forward(pose_aa=aa, root_rotation=root)
+    out = model.forward(dtype=np.float64, pose_aa=aa, root_rotation=root)
     ref_aa = aa.copy()
     ref_aa[0] = root
     ref_v, ref_j = reference_forward(raw, pose_aa=ref_aa)
@@ -115,21 +127,23 @@ def test_pose_aa_bypasses_pca_and_root_rotation_replaces_row0(model, raw):
 def test_theta_to_pose_aa_matches_forward(model):
     theta = _rng(21).normal(size=(2, 30))
     aa = model.theta_to_pose_aa(theta)
-    a = model.forward(theta=theta).vertices
-    b = model.forward(pose_aa=aa).vertices
+    a = model.forward(dtype=np.float64, theta=theta).vertices
+    b = model.forward(dtype=np.float64, pose_aa=aa).vertices
     np.testing.assert_allclose(a, b, atol=1e-9)
 
 
 def test_translation_moves_everything(model):
     t = np.array([3.0, -7.0, 11.0])
-    base = model.forward(theta=np.ones(30) * 0.3)
-    moved = model.forward(theta=np.ones(30) * 0.3, translation=t)
-    np.testing.assert_allclose(moved.vertices - base.vertices, np.broadcast_to(t, base.vertices.shape))
+    base = model.forward(dtype=np.float64, theta=np.ones(30) * 0.3)
+    moved = model.forward(dtype=np.float64, theta=np.ones(30) * 0.3, translation=t)
+    np.testing.assert_allclose(
+        moved.vertices - base.vertices, np.broadcast_to(t, base.vertices.shape)
+    )
     np.testing.assert_allclose(moved.joints - base.joints, np.broadcast_to(t, base.joints.shape))
 
 
 def test_tissue_outputs_split_the_vertices(model):
-    out = model.forward()
+    out = model.forward(dtype=np.float64, )
     n = out.bone_v.shape[1] + out.muscle_v.shape[1] + out.skin_v.shape[1]
     assert n == model.n_vertices
     np.testing.assert_array_equal(np.concatenate([out.bone_v, out.muscle_v, out.skin_v], 1),
@@ -188,7 +202,7 @@ def test_upsample_bilinear_preserves_constants_and_linear_ramps():
 )
 def test_bad_arguments_raise_value_error_naming_them(model, kwargs, words):
     with pytest.raises(ValueError) as info:
-        model.forward(**kwargs)
+        model.forward(dtype=np.float64, **kwargs)
     for w in words:
         assert w in str(info.value)
 
@@ -209,7 +223,7 @@ def test_geometry_only_model_textures_raise_clearly(tmp_path):
     with pytest.raises(nimble_addon.TexturesUnavailableError, match="NIMBLE_TEX_DICT.pkl"):
         m.textures(np.zeros(10))
     # geometry still works
-    assert m.forward(theta=np.zeros(30)).skin_v.shape[0] == 1
+    assert m.forward(dtype=np.float64, theta=np.zeros(30)).skin_v.shape[0] == 1
 
 
 def test_keypoints21_drops_the_metacarpal_bases():

@@ -1,4 +1,4 @@
-"""Checks of the packaged model's physics-learned pose correctives (issue 4).
+"""Checks of the packaged model's physics-learned pose correctives.
 
 Skipped, with the reason, when the packaged model or its correctives are not built
 (``python -m nimble_addon.build`` then ``python -m nimble_addon.build.correctives``).

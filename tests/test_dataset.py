@@ -185,7 +185,9 @@ def test_annotation_keypoints_are_the_projected_21_joints():
     ann = ds.annotation(s, joints, K, w2c, (128, 128))
     kp3 = np.array(ann["keypoints_3d"])
     np.testing.assert_array_equal(kp3, joints[list(ds.KEYPOINT21_FROM_JOINT25)])
-    uv, _ = ds.project(kp3, np.array(ann["camera"]["K"]), np.array(ann["camera"]["world_to_camera"]))
+    uv, _ = ds.project(
+        kp3, np.array(ann["camera"]["K"]), np.array(ann["camera"]["world_to_camera"])
+    )
     np.testing.assert_allclose(uv, ann["keypoints_2d"], atol=1e-9)
     assert np.array(ann["joints_3d"]).shape == (25, 3) and ann["image_size"] == [128, 128]
     json.dumps(ann)  # plain JSON types only
@@ -212,3 +214,15 @@ def test_camera_directions_stay_clear_of_the_forearm():
         assert np.linalg.norm(d) == pytest.approx(1.0)
     d = np.array([0.0, 0.0, 1.0])
     np.testing.assert_array_equal(ds.clear_of_forearm(d, joints, 45.0), d)
+
+
+def test_every_declared_job_key_is_documented_and_has_a_working_default():
+    from pathlib import Path
+
+    table = (Path(__file__).resolve().parents[1] / "docs" / "RENDERING.md").read_text()
+    for name, default in ds.JOB_DEFAULTS.items():
+        assert f"`{name}`" in table, name
+    job = _job()
+    # Every default is accepted by its own rule (parse of the defaults is the identity).
+    again = ds.parse_job(dict(job.to_dict()), presets=["preview"], hdris=["studio"])
+    assert again == job and again.digest() == job.digest()

@@ -25,7 +25,7 @@ def test_manifest_is_valid_and_says_what_we_need():
 
     manifest = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
     assert manifest["id"] == "nimble_hand"
-    assert manifest["blender_version_min"] == "4.2.0"
+    assert manifest["blender_version_min"] == "4.5.0"  # 4.2 lacks the Manifold boolean (README)
     assert manifest["license"]
     assert "/tests/" in manifest["build"]["paths_exclude_pattern"]
     res = run_ext("validate", ROOT)
@@ -41,18 +41,23 @@ def test_zip_is_small_and_holds_no_tests_or_dev_files(extension_zip):
                 "nimble_addon/build/"):
         assert not any(n.startswith(bad) for n in names), bad
     assert not any(n.endswith(".pyc") or "__pycache__" in n for n in names)
+    # no hidden top-level entries: a worktree's .git file, tool caches
+    assert not [n for n in names if n.startswith(".")], [n for n in names if n.startswith(".")]
     res = run_ext("validate", extension_zip)
     assert res.returncode == 0, res.stdout + res.stderr
 
 
 def test_root_init_imports_without_bpy():
-    code = ("import sys, importlib.util; sys.modules['bpy'] = None\n"  # any bpy import fails
-            f"spec = importlib.util.spec_from_file_location('nimble_hand', {str(ROOT / '__init__.py')!r},"
-            f" submodule_search_locations=[{str(ROOT)!r}])\n"
-            "m = importlib.util.module_from_spec(spec); sys.modules['nimble_hand'] = m\n"
-            "spec.loader.exec_module(m)\n"
-            "assert callable(m.register) and callable(m.unregister) and callable(m.cli_main)\n"
-            "import nimble_hand.nimble_addon as core; print(len(core.JOINT_NAMES))\n")
+    code = (
+        "import sys, importlib.util; sys.modules['bpy'] = None\n"  # any bpy import fails
+        "spec = importlib.util.spec_from_file_location("
+        f"'nimble_hand', {str(ROOT / '__init__.py')!r},"
+        f" submodule_search_locations=[{str(ROOT)!r}])\n"
+        "m = importlib.util.module_from_spec(spec); sys.modules['nimble_hand'] = m\n"
+        "spec.loader.exec_module(m)\n"
+        "assert callable(m.register) and callable(m.unregister) and callable(m.cli_main)\n"
+        "import nimble_hand.nimble_addon as core; print(len(core.JOINT_NAMES))\n"
+    )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "25"
@@ -74,6 +79,11 @@ def test_zip_installs_and_enables_in_a_fresh_blender(extension_zip, tmp_path):
             "has_core": len(core.BONE_NAMES) == 20 and callable(core.load_model),
             "installed_tests": os.path.isdir(os.path.join(bpy.utils.user_resource("EXTENSIONS"),
                                                           "user_default", "nimble_hand", "tests")),
+            # the bundled OpenEXR wheel, unpacked where a stock Blender imports it from
+            "bundled_openexr": any(
+                n.lower().startswith("openexr")
+                for d, _, files in os.walk(bpy.utils.user_resource("EXTENSIONS", path=".local"))
+                for n in files + [os.path.basename(d)]),
         }}))
     """)
     env = dict(os.environ)
@@ -83,4 +93,4 @@ def test_zip_installs_and_enables_in_a_fresh_blender(extension_zip, tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     report = json.loads(res.stdout.strip().splitlines()[-1])
     assert report == {"result": ["FINISHED"], "enabled": True, "has_core": True,
-                      "installed_tests": False}
+                      "installed_tests": False, "bundled_openexr": True}

@@ -161,7 +161,7 @@ def test_missing_key_and_missing_files(tmp_path):
 
 def test_save_official_round_trip_is_exact(toy_official_folder, tmp_path):
     a = nimble_addon.load_model(toy_official_folder)
-    out = nimble_addon.save_official(a, tmp_path / "again")
+    out = nimble_addon.save_official(a, tmp_path / "again", texture_size=None)
     b = nimble_addon.load_model(out)
     assert_models_equal(a, b)
     assert b.official_extras.keys() == a.official_extras.keys()
@@ -183,7 +183,10 @@ def test_packaged_model_metadata_survives_save_official(tmp_path, toy_official_f
                         "matrix": np.ones((20, 2)), "offset": np.zeros(20)}
     m.skin_uv = np.random.default_rng(0).random((m.skin_f.shape[0] * 3, 2))
     m.skin_uv_f = np.arange(m.skin_f.shape[0] * 3).reshape(-1, 3)
-    for saver, target in ((nimble_addon.save_official, tmp_path / "off"),
+    def save_official_full_size(model, folder):
+        return nimble_addon.save_official(model, folder, texture_size=None)
+
+    for saver, target in ((save_official_full_size, tmp_path / "off"),
                           (nimble_addon.save_packaged, tmp_path / "m.npz")):
         b = nimble_addon.load_model(saver(m, target))
         np.testing.assert_array_equal(b.bone_part, m.bone_part)
@@ -205,7 +208,9 @@ def test_packaged_round_trip(toy_official_folder, tmp_path):
     assert b.info["source"] == "packaged"
     # float32 geometry / float16 textures: equal to storage precision ...
     rng = np.random.default_rng(1)
-    args = dict(theta=rng.normal(size=30), beta=rng.normal(size=20), root_rotation=rng.normal(size=3))
+    args = dict(
+        theta=rng.normal(size=30), beta=rng.normal(size=20), root_rotation=rng.normal(size=3)
+    )
     np.testing.assert_allclose(b.forward(**args).vertices, a.forward(**args).vertices, atol=1e-3)
     for name, m in b.textures(rng.normal(size=10)).items():
         assert m.shape == (1, 16, 16, 3)
@@ -263,3 +268,76 @@ def test_default_path_gives_clear_error_or_loads():
     else:
         with pytest.raises(nimble_addon.ModelNotFoundError, match="not built yet"):
             nimble_addon.load_model()
+
+
+# ---------------------------------------------------------------- the authors' real form
+
+def _authors_form_folder(folder, uv_lines):
+    write_toy_official(folder)
+    with open(folder / "NIMBLE_TEX_FUV.pkl", "wb") as fh:
+        pickle.dump(uv_lines, fh, protocol=4)
+    return folder
+
+
+def test_uv_file_as_obj_lines_loads_with_textures(tmp_path):
+    raw = toy_official_dict(0)
+    n_faces = raw["skin_f"].shape[0]
+    rng = np.random.default_rng(5)
+    uv = rng.random((n_faces * 3, 2))
+    uv_f = rng.permutation(n_faces * 3).reshape(-1, 3)
+    lines = [f"vt {u} {v}\n" for u, v in uv]
+    # corner forms the OBJ format allows: v/vt and v/vt/vn
+    lines += [f"f {a + 1}/{t[0] + 1} {b + 1}/{t[1] + 1}/7 {c + 1}/{t[2] + 1}\n"
+              for (a, b, c), t in zip(raw["skin_f"], uv_f)]
+    m = nimble_addon.load_model(_authors_form_folder(tmp_path / "a", lines))
+    assert m.has_textures and "face" in m.official_extras and "jreg_mano" in m.official_extras
+    np.testing.assert_allclose(m.skin_uv, uv)
+    np.testing.assert_array_equal(m.skin_uv_f, uv_f)
+    # extras are written back as they were
+    back = safe_load(nimble_addon.save_official(m, tmp_path / "b", texture_size=None,
+                                                geodesics=False) / "NIMBLE_DICT_9137.pkl")
+    np.testing.assert_array_equal(back["jreg_mano"], raw["jreg_mano"])
+    np.testing.assert_array_equal(back["face"], raw["face"])
+
+
+def test_texture_files_are_bgr(tmp_path):
+    """The authors' maps are BGR (their demo writes them with OpenCV unchanged): the blue
+    channel of a file is channel 2 of the model's maps, and it is written back the same way."""
+    folder = write_toy_official(tmp_path / "a")
+    tex = toy_texture_dict(0)
+    m = nimble_addon.load_model(folder)
+    file_mean = tex["diffuse"]["mean"].reshape(16, 16, 3)
+    np.testing.assert_array_equal(m.textures_space["diffuse"].mean, file_mean[..., ::-1])
+    out = nimble_addon.save_official(m, tmp_path / "b", texture_size=None, geodesics=False)
+    with open(out / "NIMBLE_TEX_DICT.pkl", "rb") as fh:
+        again = pickle.load(fh)
+    np.testing.assert_array_equal(again["diffuse"]["mean"], tex["diffuse"]["mean"].reshape(-1))
+    np.testing.assert_array_equal(again["diffuse"]["basis"], tex["diffuse"]["basis"])
+
+
+@pytest.mark.parametrize("content", [b"not a pickle at all", b"\x80\x04N."])
+def test_unreadable_texture_file_leaves_a_geometry_only_model(tmp_path, content):
+    folder = write_toy_official(tmp_path / "a")
+    (folder / "NIMBLE_TEX_DICT.pkl").write_bytes(content)
+    m = nimble_addon.load_model(folder)
+    assert not m.has_textures
+    assert "NIMBLE_TEX_DICT.pkl could not be read" in m.info["textures"]
+    assert m.forward(theta=np.zeros(30)).skin_v.shape[0] == 1
+    with pytest.raises(nimble_addon.TexturesUnavailableError):
+        m.textures(np.zeros(10))
+
+
+def test_missing_texture_file_names_the_reason(tmp_path):
+    m = nimble_addon.load_model(write_toy_official(tmp_path / "a", textures=False))
+    assert "no NIMBLE_TEX_DICT.pkl" in m.info["textures"]
+
+
+def test_with_root_at_puts_joint_zero_at_the_point(toy_official_folder):
+    m = nimble_addon.load_model(toy_official_folder)
+    out = m.forward(theta=np.full((2, 30), 0.3), root_rotation=[0.2, 0.1, -0.3])
+    t = np.array([[10.0, -5.0, 3.0], [0.0, 1.0, 2.0]])
+    moved = out.with_root_at(t)
+    np.testing.assert_allclose(moved.joints[:, 0], t, atol=1e-4)
+    np.testing.assert_allclose(moved.skin_v - out.skin_v,
+                               np.broadcast_to((t - out.joints[:, 0])[:, None], out.skin_v.shape),
+                               atol=1e-4)

@@ -1,4 +1,4 @@
-"""The packaged model's anatomy (issue 3, "Checked by"), with numpy only, so CI checks the
+"""The packaged model's anatomy, with numpy only, so CI checks the
 shipped data itself (tests/test_template.py checks the build cache, which CI does not have).
 
 - every bone part and muscle group is a closed, consistently oriented, outward surface;
@@ -10,17 +10,12 @@ shipped data itself (tests/test_template.py checks the build cache, which CI doe
 import numpy as np
 import pytest
 
-from nimble_addon import PACKAGED_MODEL_PATH, load_model
+from nimble_addon import PACKAGED_MODEL_PATH
 from nimble_addon.wrinkle_weights import winding_numbers  # tested in tests/test_wrinkles.py
 
 if not PACKAGED_MODEL_PATH.is_file():
     pytest.skip(f"the packaged model is not built ({PACKAGED_MODEL_PATH} missing; run "
                 "`python -m nimble_addon.build`)", allow_module_level=True)
-
-
-@pytest.fixture(scope="module")
-def model():
-    return load_model()
 
 
 def _closed_and_oriented(F):

@@ -1,5 +1,5 @@
-"""The packaged model (nimble_addon/data/nimble_model.npz) and its build report: the checks of
-issue 3 (shape space, pose space, presets, measurements, report). Skipped with a reason when
+"""The packaged model (nimble_addon/data/nimble_model.npz) and its build report: its checks
+(shape space, pose space, presets, measurements, report). Skipped with a reason when
 the model has not been built (``python -m nimble_addon.build``)."""
 
 import json
@@ -7,24 +7,19 @@ import json
 import numpy as np
 import pytest
 
-from nimble_addon import PACKAGED_MODEL_PATH, load_model
+from nimble_addon import PACKAGED_MODEL_PATH
 from nimble_addon.constants import BONE_HEAD_JOINT, BONE_TAIL_JOINT
 
 if not PACKAGED_MODEL_PATH.is_file():
     pytest.skip(f"the packaged model is not built ({PACKAGED_MODEL_PATH} missing; run "
                 "`python -m nimble_addon.build`)", allow_module_level=True)
 
-from nimble_addon.build import anthropometry as anth  # noqa: E402
-from nimble_addon.build import pose_space as ps  # noqa: E402
+from nimble_addon.build import anthropometry as anth
+from nimble_addon.build import pose_space as ps
 
 REPORT_PATH = PACKAGED_MODEL_PATH.parent / "build_report.json"
 PAPER = {"bone": 3345, "muscle": 5635, "skin": 5990}
 REQUIRED_PRESETS = ("rest", "flat", "fist", "point", "pinch", "ok", "grasp", "thumb_adduction")
-
-
-@pytest.fixture(scope="module")
-def model():
-    return load_model()
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +33,7 @@ def joint_model(model):
 
 
 def rest_measures(model, landmarks, beta=None):
-    out = model.forward(beta=beta, pose_aa=np.zeros((20, 3)))
+    out = model.forward(dtype=np.float64, beta=beta, pose_aa=np.zeros((20, 3)))
     return anth.measure(out.skin_v, out.rest_joints, landmarks)
 
 
@@ -53,8 +48,8 @@ def test_counts_parts_and_groups(model):
 def test_bone_parts_move_rigidly_under_random_theta(model):
     rng = np.random.default_rng(0)
     beta = rng.standard_normal((8, 20))
-    posed = model.forward(theta=rng.standard_normal((8, 30)), beta=beta)
-    unposed = model.forward(beta=beta, pose_aa=np.zeros((20, 3)))
+    posed = model.forward(dtype=np.float64, theta=rng.standard_normal((8, 30)), beta=beta)
+    unposed = model.forward(dtype=np.float64, beta=beta, pose_aa=np.zeros((20, 3)))
     for part in range(20):
         idx = np.flatnonzero(model.bone_part == part)
         idx = idx[:: max(1, len(idx) // 40)]
@@ -70,7 +65,7 @@ def test_beta_moves_joints_with_their_bones(model):
     nb = int(model.bone_v_sep)
     rest_j = model.rest_joints()[0]
     for beta in rng.standard_normal((4, 20)) * 1.5:
-        out = model.forward(beta=beta, pose_aa=np.zeros((20, 3)))
+        out = model.forward(dtype=np.float64, beta=beta, pose_aa=np.zeros((20, 3)))
         bone_v = out.bone_v[0]
         joints = out.rest_joints[0]
         np.testing.assert_allclose(joints, model.jreg_bone @ bone_v, atol=1e-9)

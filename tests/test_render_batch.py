@@ -21,8 +21,8 @@ from mathutils import Vector
 from nimble_hand.rendering import batch
 checks = {}
 original = batch.BatchRenderer.render_sample
-def wrapped(self, index):
-    result = original(self, index)
+def wrapped(self, index, **kw):
+    result = original(self, index, **kw)
     sid = "%06d" % index
     ann = json.load(open(OUT + "/" + sid + ".json"))
     scene = self.scene
@@ -94,7 +94,11 @@ def test_annotations_project_onto_keypoints_and_agree_with_blender(batch_out):
         j3 = np.array(ann["joints_3d"])
         uv, z = ds.project(j3[list(ds.KEYPOINT21_FROM_JOINT25)], K, w2c)
         assert np.all(z > 0)
-        np.testing.assert_allclose(uv, ann["keypoints_2d"], atol=0.5)
+        assert ann["keypoint_convention"] == "dataset21"
+        assert ann["joint_keypoints"]["convention"] == "nimble_joints21"
+        np.testing.assert_allclose(uv, ann["joint_keypoints"]["keypoints_2d"], atol=0.5)
+        uv, _ = ds.project(np.array(ann["keypoints_3d"]), K, w2c)
+        np.testing.assert_allclose(uv, ann["keypoints_2d"], atol=1e-6)
         np.testing.assert_allclose(ann["keypoints_2d"], data["blender_uv"][sid], atol=0.5)
         vis = ann["keypoints_visible"]
         assert len(vis) == 21 and all(isinstance(v, bool) for v in vis)
@@ -165,7 +169,8 @@ def test_one_sample_renders_alone_identically(batch_out, one_sample):
         np.testing.assert_allclose(a[key], b[key], atol=1e-9)
     assert a["camera"] == b["camera"] and a["hdri"] == b["hdri"]
     assert sorted(p.name for p in one_sample.iterdir()) == [
-        "000003.exr", "000003.json", "000003.masks.exr", "000003.png", "manifest.json"]
+        "000003.exr", "000003.hands.png", "000003.json", "000003.masks.exr", "000003.png",
+        "manifest.json"]
 
 
 def test_amodal_masks_cover_hidden_tissues(one_sample):

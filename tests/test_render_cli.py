@@ -61,7 +61,7 @@ def test_cli_forms_share_cli_main_and_panel_operators_work(toy_official_folder):
 
 def test_render_one_image_from_params_file(tmp_path, toy_official_folder):
     params = {"theta": [0.5] * 30, "beta": [0.2] * 20, "alpha": [1.0] * 10,
-              "root": {"rotation": [0.1, 0.2, 0.3]}}
+              "root": {"rotation": [0.1, 0.2, 0.3]}, "side": "left"}
     (tmp_path / "p.json").write_text(json.dumps(params))
     out = tmp_path / "img" / "hand.png"
     res = run_cli("render", "--model", toy_official_folder, "--params", tmp_path / "p.json",
@@ -73,6 +73,7 @@ def test_render_one_image_from_params_file(tmp_path, toy_official_folder):
     assert ann["theta"] == [0.5] * 30
     assert ann["beta"] == [0.5] + [0.0] * 19  # flags override the file; short vectors pad
     assert ann["root"]["rotation"] == [0.1, 0.2, 0.3] and ann["image_size"] == [48, 40]
+    assert ann["side"] == ann["hands"][0]["side"] == "left"  # a batch sample's side re-renders
     uv, _ = ds.project(np.array(ann["keypoints_3d"]), np.array(ann["camera"]["K"]),
                        np.array(ann["camera"]["world_to_camera"]))
     assert np.all((uv > -0.5) & (uv < [47.5, 39.5]))

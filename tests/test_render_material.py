@@ -8,6 +8,7 @@ from render_support import run_blender
 CODE = r"""
 import numpy as np, time
 from nimble_hand.rendering import material as rmat, presets as rpresets, world as rworld
+from nimble_hand.nimble_addon.hdri import hdri_names
 from nimble_hand.rendering.scene import HandScene
 from nimble_hand.rendering.batch import clear_scene
 from nimble_hand.rendering import camera as rcam
@@ -34,11 +35,12 @@ out["presets"] = applied
 
 # HDRIs
 worlds = {}
-for name in rworld.hdri_names():
+for name in hdri_names():
     w = rworld.setup_world(scene, name, rotation_deg=30.0, strength=2.0)
     env = w.node_tree.nodes["NIMBLE Environment"]
     worlds[name] = {"size": list(env.image.size), "world": scene.world.name,
-                    "strength": w.node_tree.nodes["NIMBLE Background"].inputs["Strength"].default_value,
+                    "strength":
+                        w.node_tree.nodes["NIMBLE Background"].inputs["Strength"].default_value,
                     "rot": w.node_tree.nodes["NIMBLE Mapping"].inputs["Rotation"].default_value[2]}
 out["worlds"] = worlds
 
@@ -162,7 +164,9 @@ def test_presets_exist_and_apply(result):
 def test_hdris_load_as_worlds(result):
     assert set(result["worlds"]) >= {"studio", "outdoor", "interior"}
     for name, w in result["worlds"].items():
-        assert w["size"] == [1024, 512], name
+        # the synthetic maps are 1024 x 512, the photographed ones 512 x 256
+        assert w["size"] in ([1024, 512], [512, 256]), name
+        assert w["size"] == [1024, 512] or name not in ("studio", "outdoor", "interior")
         assert w["world"] == "NIMBLE World" and w["strength"] > 0
         assert w["rot"] == pytest.approx(0.5235988, abs=1e-6)
 
@@ -208,7 +212,8 @@ def test_view_modes(result):
 RIG_CODE = r"""
 import numpy as np, time
 ext.register()
-from nimble_hand.rig.hand import add_hand, hand_meshes
+from nimble_hand.rig.hand import add_hand
+from nimble_hand.rig.util import hand_meshes
 from nimble_hand.rendering import material as rmat
 arm = add_hand(bpy.context, model_path=MODEL)
 meshes = hand_meshes(arm)

@@ -102,14 +102,18 @@ def test_pose_library_and_animation(addon, hand, toy_packaged_file):
     assert bpy.ops.nimble.apply_pose(name="fist") == {"FINISHED"}
     aa = np.array(model.pose_presets["fist"])
     aa[0] = (0.2, -0.1, 0.3)
-    errs = geometry_errors(addon, hand, model.forward(pose_aa=aa, beta=np.full(20, 0.4)).vertices[0])
+    errs = geometry_errors(
+        addon, hand, model.forward(pose_aa=aa, beta=np.full(20, 0.4)).vertices[0]
+    )
     assert max(errs.values()) < 0.01, errs
     with pytest.raises(RuntimeError, match="no pose named"):
         bpy.ops.nimble.apply_pose(name="no-such-pose")
     bpy.context.scene.frame_set(1)
     assert bpy.ops.nimble.animate_presets(names="flat, fist", frame_step=10) == {"FINISHED"}
     bpy.context.scene.frame_set(11)
-    errs = geometry_errors(addon, hand, model.forward(pose_aa=aa, beta=np.full(20, 0.4)).vertices[0])
+    errs = geometry_errors(
+        addon, hand, model.forward(pose_aa=aa, beta=np.full(20, 0.4)).vertices[0]
+    )
     assert max(errs.values()) < 0.01, errs
 
 

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from blender_helpers import (  # noqa: F401 - fixtures
+    add_hand,
     addon,
     addon_zip,
-    clear_scene,
+    bpy_clean,
     geometry_errors,
     requires_bpy,
     requires_packaged,
@@ -18,20 +19,6 @@ from blender_helpers import (  # noqa: F401 - fixtures
 
 pytestmark = requires_bpy
 TOL_MM = 0.01
-
-
-@pytest.fixture
-def bpy_clean(addon):
-    import bpy
-
-    clear_scene()
-    yield bpy
-    clear_scene()
-
-
-def _add(bpy, path, **kw):
-    assert bpy.ops.nimble.add_hand(model_path=str(path), **kw) == {"FINISHED"}
-    return bpy.context.view_layer.objects.active
 
 
 def _check_random(addon, arm, model, rng, n=3):
@@ -65,7 +52,7 @@ def test_geometry_matches_forward_authors_layout(bpy_clean, addon, toy_official_
     import nimble_addon
 
     model = nimble_addon.load_model(toy_official_folder)
-    arm = _add(bpy_clean, toy_official_folder)
+    arm = add_hand(bpy_clean, toy_official_folder)
     # as built: θ = β = 0 is the mean pose of the mean hand
     errs = geometry_errors(addon, arm, model.forward().vertices[0])
     assert max(errs.values()) < TOL_MM, errs
@@ -76,7 +63,7 @@ def test_geometry_matches_forward_packaged_format(bpy_clean, addon, toy_packaged
     import nimble_addon
 
     model = nimble_addon.load_model(toy_packaged_file)
-    arm = _add(bpy_clean, toy_packaged_file)
+    arm = add_hand(bpy_clean, toy_packaged_file)
     _check_random(addon, arm, model, np.random.default_rng(1), n=2)
 
 
@@ -85,9 +72,26 @@ def test_geometry_matches_forward_packaged_model(bpy_clean, addon):
     import nimble_addon
 
     model = nimble_addon.load_model()
-    arm = _add(bpy_clean, "")
+    arm = add_hand(bpy_clean, "")
     assert arm.nimble.model_path == ""
     _check_random(addon, arm, model, np.random.default_rng(2), n=1)
+
+
+def test_failed_build_removes_what_it_made(bpy_clean, addon, toy_packaged_file, monkeypatch):
+    """A build that fails half-way (here: at the collision modifier, after the armature,
+    meshes and materials exist) leaves the file as it was."""
+    bpy = bpy_clean
+    hand = rig(addon, "hand")
+    kinds = ("objects", "meshes", "armatures", "materials", "node_groups")
+    before = {k: sorted(b.name for b in getattr(bpy.data, k)) for k in kinds}
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("made-up failure")
+
+    monkeypatch.setattr(hand.collision, "add_modifier", fail)
+    with pytest.raises(RuntimeError, match="made-up failure"):
+        hand.add_hand(bpy.context, model_path=str(toy_packaged_file))
+    assert {k: sorted(b.name for b in getattr(bpy.data, k)) for k in kinds} == before
 
 
 def test_structure(bpy_clean, addon, toy_packaged_file):
@@ -96,9 +100,9 @@ def test_structure(bpy_clean, addon, toy_packaged_file):
 
     bpy = bpy_clean
     model = nimble_addon.load_model(toy_packaged_file)
-    arm = _add(bpy, toy_packaged_file)
-    hand, pose = rig(addon, "hand"), rig(addon, "pose")
-    assert hand.find_hands(bpy.context.scene) == [arm]
+    arm = add_hand(bpy, toy_packaged_file)
+    util, pose = rig(addon, "util"), rig(addon, "pose")
+    assert util.find_hands(bpy.context.scene) == [arm]
     assert [b.name for b in arm.data.bones] == list(BONE_NAMES)
     assert all(b.use_deform for b in arm.data.bones)
     j = model.rest_joints()[0] @ np.asarray(nimble_addon.MODEL_TO_BLENDER)[:3, :3].T
@@ -106,7 +110,7 @@ def test_structure(bpy_clean, addon, toy_packaged_file):
     tails = np.array([b.tail_local for b in arm.data.bones])
     assert np.abs(heads - j[list(BONE_HEAD_JOINT)]).max() < 1e-6
     assert np.abs(tails - j[list(BONE_TAIL_JOINT)]).max() < 1e-6
-    meshes = hand.hand_meshes(arm)
+    meshes = util.hand_meshes(arm)
     assert set(meshes) == {"skin", "muscle", "bone"}
     for tissue, obj in meshes.items():
         assert obj.parent == arm and obj["nimble_tissue"] == tissue
@@ -143,11 +147,11 @@ def test_tissue_subset_and_several_hands(bpy_clean, addon, toy_packaged_file, to
     import nimble_addon
 
     bpy = bpy_clean
-    hand, params = rig(addon, "hand"), rig(addon, "params")
-    a = _add(bpy, toy_packaged_file, tissues={"skin"})
-    b = _add(bpy, toy_official_folder)
-    assert set(hand.hand_meshes(a)) == {"skin"}
-    assert set(hand.find_hands(bpy.context.scene)) == {a, b}
+    util, params = rig(addon, "util"), rig(addon, "params")
+    a = add_hand(bpy, toy_packaged_file, tissues={"skin"})
+    b = add_hand(bpy, toy_official_folder)
+    assert set(util.hand_meshes(a)) == {"skin"}
+    assert set(util.find_hands(bpy.context.scene)) == {a, b}
     model = nimble_addon.load_model(toy_official_folder)
     params.set_hand_params(a, theta=np.ones(30) * 0.5)
     params.set_hand_params(b, beta=np.ones(20) * -0.5)
@@ -159,25 +163,25 @@ def test_tissue_subset_and_several_hands(bpy_clean, addon, toy_packaged_file, to
 def test_beta_keeps_pose_keys_and_orientations(bpy_clean, addon, toy_packaged_file):
     bpy = bpy_clean
     params, pose, anim = rig(addon, "params"), rig(addon, "pose"), rig(addon, "animation")
-    arm = _add(bpy, toy_packaged_file)
+    arm = add_hand(bpy, toy_packaged_file)
     params.set_hand_params(arm, theta=np.full(30, 0.3))
     anim.keyframe_pose(arm, 1)
     params.set_hand_params(arm, theta=np.full(30, -0.3))
     anim.keyframe_pose(arm, 10)
-    cb = anim.channelbag(arm)
+    fcurves_of = rig(addon, "actions").fcurves_of
     before = {(fc.data_path, fc.array_index): [tuple(k.co) for k in fc.keyframe_points]
-              for fc in cb.fcurves}
+              for fc in fcurves_of(arm)}
     orient = pose.bone_orientations(arm)
     heads = np.array([b.head_local for b in arm.data.bones])
     params.set_hand_params(arm, beta=np.full(20, 1.0))
     after = {(fc.data_path, fc.array_index): [tuple(k.co) for k in fc.keyframe_points]
-             for fc in anim.channelbag(arm).fcurves}
+             for fc in fcurves_of(arm)}
     assert after == before
     assert np.abs(pose.bone_orientations(arm) - orient).max() < 1e-5
     assert np.abs(np.array([b.head_local for b in arm.data.bones]) - heads).max() > 1e-4
     assert arm.mode == "OBJECT" and bpy.context.view_layer.objects.active == arm
     # from pose mode, with another object active: the mode and the active object come back
-    hand_mesh = rig(addon, "hand").hand_meshes(arm)["skin"]
+    hand_mesh = rig(addon, "util").hand_meshes(arm)["skin"]
     bpy.context.view_layer.objects.active = arm
     bpy.ops.object.mode_set(mode="POSE")
     params.set_hand_params(arm, beta=np.full(20, -0.5))
@@ -196,7 +200,7 @@ def test_correctives_toggle(bpy_clean, addon, toy_packaged_file):
     bpy = bpy_clean
     params = rig(addon, "params")
     model = nimble_addon.load_model(toy_packaged_file)
-    arm = _add(bpy, toy_packaged_file)
+    arm = add_hand(bpy, toy_packaged_file)
     theta = np.full(30, 0.7)
     params.set_hand_params(arm, theta=theta)
     with_c = model.forward(theta=theta).vertices[0]
@@ -210,12 +214,12 @@ def test_correctives_toggle(bpy_clean, addon, toy_packaged_file):
     assert max(geometry_errors(addon, arm, with_c).values()) < TOL_MM
 
 
-def _signed_distances(bpy, hand, arm, skin, muscle):
+def _signed_distances(bpy, util, arm, skin, muscle):
     """Signed distance (m) of each skin surface vertex to the toy's convex muscle boxes
     (negative inside)."""
     import mathutils
 
-    meshes = hand.hand_meshes(arm)
+    meshes = util.hand_meshes(arm)
     me = meshes["muscle"].data
     faces = np.array([tuple(p.vertices) for p in me.polygons])
     bvh = mathutils.bvhtree.BVHTree.FromPolygons([tuple(v) for v in muscle], faces.tolist())
@@ -241,18 +245,18 @@ def _signed_distances(bpy, hand, arm, skin, muscle):
 def test_collision_keeps_skin_outside_muscles(bpy_clean, addon, toy_packaged_file):
     bpy = bpy_clean
     params, hand = rig(addon, "params"), rig(addon, "hand")
-    arm = _add(bpy, toy_packaged_file)
+    arm = add_hand(bpy, toy_packaged_file)
     # the toy's muscles are seven boxes; strong poses twist them into shapes with no clear
     # inside, so check at the mean pose of a slightly larger hand
     params.set_hand_params(arm, beta=np.full(20, 0.3))
-    mod = hand.hand_meshes(arm)["skin"].modifiers[hand.COLLISION_MODIFIER]
+    mod = rig(addon, "util").hand_meshes(arm)["skin"].modifiers[hand.COLLISION_MODIFIER]
     assert mod.type == "NODES" and not mod.show_viewport and not mod.show_render  # off
     items = {i.name: i.identifier for i in mod.node_group.interface.items_tree
              if getattr(i, "in_out", None) == "INPUT"}
     assert abs(mod[items["Offset"]] - 0.002) < 1e-9  # the documented default
     ev = params.evaluated_vertices(arm)
     skin0, muscle = ev["skin"][1], ev["muscle"][1]
-    before = _signed_distances(bpy, hand, arm, skin0, muscle)
+    before = _signed_distances(bpy, rig(addon, "util"), arm, skin0, muscle)
     # the toy's skin is far from its muscles: pick an offset that makes some vertices collide
     offset = float(np.sort(before)[2]) + 0.0005
     mod[items["Offset"]] = offset
@@ -263,7 +267,7 @@ def test_collision_keeps_skin_outside_muscles(bpy_clean, addon, toy_packaged_fil
     ev = params.evaluated_vertices(arm)
     skin1 = ev["skin"][1]
     assert np.abs(ev["muscle"][1] - muscle).max() < 1e-9
-    after = _signed_distances(bpy, hand, arm, skin1, muscle)
+    after = _signed_distances(bpy, rig(addon, "util"), arm, skin1, muscle)
     assert after.min() >= offset - 2e-5, (after.min(), offset)
     moved = np.linalg.norm(skin1 - skin0, axis=1) > 1e-7
     assert moved.sum() >= 3
@@ -276,7 +280,7 @@ def test_collision_keeps_skin_outside_muscles(bpy_clean, addon, toy_packaged_fil
 def test_undo_restores_shape_joints_and_build(bpy_clean, addon, toy_packaged_file):
     bpy = bpy_clean
     anim = rig(addon, "animation")
-    arm = _add(bpy, toy_packaged_file)
+    arm = add_hand(bpy, toy_packaged_file)
     name = arm.name
     anim.keyframe_pose(arm, 1)
     heads0 = np.array([b.head_local for b in arm.data.bones])
@@ -303,67 +307,6 @@ def test_undo_restores_shape_joints_and_build(bpy_clean, addon, toy_packaged_fil
     assert len(bpy.data.objects) == n
 
 
-def test_corrective_columns_skip_only_negligible_keys(addon):
-    hand = rig(addon, "hand")
-    rng = np.random.default_rng(0)
-    pbs = rng.normal(size=(50, 3, 171))
-    pbs[:, :, 5] = 0.0
-    pbs[:, :, 7] = 1e-6
-    pbs[:, :, 9] = 2e-4
-    pbs[:, :, 11] = 0.3
-    keep = hand.corrective_columns(pbs, tolerance_mm=1e-3)
-    assert 5 not in keep and 7 not in keep and 9 not in keep
-    assert 11 in keep and len(keep) == 171 - 3
-    dropped = [k for k in range(171) if k not in keep]
-    assert 2 * np.abs(pbs[:, :, dropped]).max(axis=(0, 1)).sum() <= 1e-3
-
-
-def test_corrective_columns_bound_is_per_vertex(addon):
-    """Small columns that move different vertices are skipped together (the bound is per
-    vertex), and the skipped keys never move a vertex by more than the tolerance, whatever the
-    bone rotations."""
-    import nimble_addon.forward as fw
-    from nimble_addon.rotations import aa_to_matrix
-
-    hand = rig(addon, "hand")
-    rng = np.random.default_rng(1)
-    pbs = np.zeros((40, 3, 171))
-    pbs[:, :, 0] = rng.normal(size=(40, 3))  # a real corrective: kept
-    for k in range(1, 171):  # each small column touches its own vertices only
-        v = rng.integers(0, 40, size=2)
-        pbs[v, :, k] = rng.uniform(-1, 1, size=(2, 3)) * 1e-4
-    keep = hand.corrective_columns(pbs, tolerance_mm=1e-3)
-    assert keep[0] == 0 and len(keep) < 60  # a bound summed over columns would keep ~160
-    dropped = [k for k in range(171) if k not in keep]
-    for _ in range(20):
-        p = fw.pose_features(aa_to_matrix(rng.normal(size=(1, 20, 3)) * 2.0))[0]  # (171,)
-        err = np.linalg.norm(pbs[:, :, dropped] @ p[dropped], axis=1).max()
-        assert err <= 1e-3
-
-
-def test_outward_faces(addon):
-    hand = rig(addon, "hand")
-    # a unit cube wound inward, and a small inward cube inside a big outward one (a cavity)
-    corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
-    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
-    out_tris = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))])
-    vol = lambda co, f: np.einsum("ij,ij->", co[f[:, 0]], np.cross(co[f[:, 1]], co[f[:, 2]]))
-    if vol(corners, out_tris) < 0:
-        out_tris = out_tris[:, ::-1]
-    inward = out_tris[:, ::-1]
-    faces, flipped = hand.outward_faces(corners, inward)
-    assert flipped.all() and vol(corners, faces) > 0
-    big = corners * 10 - 5
-    small = corners - 0.5
-    co = np.vstack([big, small])
-    f = np.vstack([out_tris, inward + 8])  # the cavity's faces point into the cavity
-    faces, flipped = hand.outward_faces(co, f)
-    assert not flipped.any()
-    # an open surface is left alone
-    faces, flipped = hand.outward_faces(corners, inward[:-2])
-    assert not flipped.any()
-
-
 def _winding_numbers(points, verts, faces):
     """Generalized winding numbers of points (P, 3) w.r.t. a closed triangle mesh."""
     a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
@@ -387,10 +330,10 @@ def test_collision_on_packaged_model(bpy_clean, addon):
     import mathutils
 
     bpy = bpy_clean
-    params, hand = rig(addon, "params"), rig(addon, "hand")
-    arm = _add(bpy, "")
+    params, util = rig(addon, "params"), rig(addon, "util")
+    arm = add_hand(bpy, "")
     bpy.ops.nimble.apply_pose(name="fist")
-    meshes = hand.hand_meshes(arm)
+    meshes = util.hand_meshes(arm)
     faces = np.array([tuple(p.vertices) for p in meshes["muscle"].data.polygons])
     surface = np.array([d.value for d in meshes["skin"].data.attributes["nimble_surface"].data])
 
@@ -424,7 +367,7 @@ def test_geometry_full_size_with_correctives(bpy_clean, addon, tmp_path):
     model.all_pbs = rng.normal(size=model.all_pbs.shape) * 0.5
     path = nimble_addon.save_packaged(model, tmp_path / "with_pbs.npz")
     model = nimble_addon.load_model(path)  # float32 round trip
-    arm = _add(bpy_clean, path)
+    arm = add_hand(bpy_clean, path)
     _check_random(addon, arm, model, np.random.default_rng(3), n=1)
 
 
@@ -439,7 +382,7 @@ def test_packaged_presets_and_measurement_sliders(bpy_clean, addon):
 
     bpy = bpy_clean
     model = nimble_addon.load_model()
-    arm = _add(bpy, "")
+    arm = add_hand(bpy, "")
     assert model.pose_presets, "the packaged model has no pose library"
     for name, aa in sorted(model.pose_presets.items()):
         assert bpy.ops.nimble.apply_pose(name=name) == {"FINISHED"}

@@ -21,6 +21,7 @@ import nimble_addon
 params = importlib.import_module(ADDON.__name__ + ".rig.params")
 pose = importlib.import_module(ADDON.__name__ + ".rig.pose")
 hand = importlib.import_module(ADDON.__name__ + ".rig.hand")
+util = importlib.import_module(ADDON.__name__ + ".rig.util")
 M = np.asarray(nimble_addon.MODEL_TO_BLENDER)
 
 def errors(arm, ref):
@@ -35,7 +36,9 @@ def random_check(arm, model, seed):
     th, be, ro = rng.normal(size=30), rng.normal(size=20), rng.normal(size=3) * 0.7
     params.set_hand_params(arm, theta=th, beta=be, root_rotation=ro)
     e1 = errors(arm, model.forward(theta=th, beta=be, root_rotation=ro).vertices[0])
-    q = rng.normal(size=(20, 4)); q[:, 0] = np.abs(q[:, 0]) + 1; q /= np.linalg.norm(q, axis=1)[:, None]
+    q = rng.normal(size=(20, 4))
+    q[:, 0] = np.abs(q[:, 0]) + 1
+    q /= np.linalg.norm(q, axis=1)[:, None]
     pose.set_bone_quats(arm, q, keep_hemisphere=False)
     arm.update_tag(); bpy.context.view_layer.update()
     e2 = errors(arm, model.forward(pose_aa=pose.current_pose_aa(arm), beta=be).vertices[0])
@@ -58,15 +61,15 @@ bpy.context.view_layer.objects.active = arm
 params.set_hand_params(arm, theta=np.full(30, 0.2), beta=np.full(20, 0.3))
 bpy.ops.nimble.keyframe_pose()
 bpy.ops.wm.save_as_mainfile(filepath=blend)
-emit({"saved": blend, "hands": [a.name for a in hand.find_hands(bpy.context.scene)]})
+emit({"saved": blend, "hands": [a.name for a in util.find_hands(bpy.context.scene)]})
 """
 
 REOPEN = COMMON + """
 blend, packaged = ARGS[0], ARGS[1]
 assert not bpy.context.preferences.filepaths.use_scripts_auto_execute
 bpy.ops.wm.open_mainfile(filepath=blend)
-hands = hand.find_hands(bpy.context.scene)
-drivers_ok = all(d.driver.is_valid for a in hands for o in hand.hand_meshes(a).values()
+hands = util.find_hands(bpy.context.scene)
+drivers_ok = all(d.driver.is_valid for a in hands for o in util.hand_meshes(a).values()
                  for d in o.data.shape_keys.animation_data.drivers)
 results = {"hands": [a.name for a in hands], "drivers_ok": drivers_ok}
 bpy.context.view_layer.update()
@@ -119,7 +122,9 @@ def test_fresh_install_builds_from_both_layouts(saved_blend):
 
 def test_reopened_file_keeps_drivers_and_sliders(saved_blend, addon_zip, toy_packaged_file):
     _, blend = saved_blend
-    (res,) = run_fresh_blender(REOPEN, zip_path=addon_zip, args=[str(blend), str(toy_packaged_file)])
+    (res,) = run_fresh_blender(
+        REOPEN, zip_path=addon_zip, args=[str(blend), str(toy_packaged_file)]
+    )
     assert len(res["hands"]) == (3 if packaged_model_available() else 2) and res["drivers_ok"]
     for name in res["hands"]:
         assert res[name] < 0.01, res

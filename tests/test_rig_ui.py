@@ -73,6 +73,24 @@ def test_panels_draw(addon, toy_packaged_file):
     assert bpy.ops.nimble.add_hand(model_path=str(toy_packaged_file)) == {"FINISHED"}
     panels = [c for c in bpy.types.Panel.__subclasses__()
               if getattr(c, "bl_category", "") == "NIMBLE"]
+    from nimble_addon.pose_controls import CONTROLS
+
+    def draw_all():
+        log = []
+        for cls in panels:
+            if hasattr(cls, "poll"):
+                assert cls.poll(bpy.context)
+            cls.draw(type("P", (), {"layout": RecordingLayout(log)})(), bpy.context)
+        return log
+
+    arm = bpy.context.view_layer.objects.active
+    hidden = draw_all()
+    assert not any(e[0] == "prop" and e[1] == "theta" for e in hidden)  # θ is under Advanced
+    drawn = {e[2] for e in hidden if e[0] == "prop" and e[1] == "pose_controls"}
+    assert drawn == {c[1] for c in CONTROLS}
+    arm.nimble.show_pose_components = True
+    labels = [e[2] for e in draw_all() if e[0] == "prop" and e[1] in ("theta", "beta")]
+    assert labels and not any("Component" in (t or "") for t in labels)
     log = []
     for cls in panels:
         if hasattr(cls, "poll"):

@@ -8,13 +8,13 @@ import pytest
 
 pytest.importorskip("scipy")
 
-from nimble_addon.build import anthropometry as anth  # noqa: E402
-from nimble_addon.build import pose_space as ps  # noqa: E402
-from nimble_addon.build import shape_space as ss  # noqa: E402
-from nimble_addon.constants import (  # noqa: E402
+from nimble_addon.build import anthropometry as anth
+from nimble_addon.build import pose_space as ps
+from nimble_addon.build import shape_space as ss
+from nimble_addon.constants import (
     BONE_HEAD_JOINT, BONE_TAIL_JOINT, JOINT_BONE, JOINT_PARENTS,
 )
-from toy_model import toy_joints, toy_official_dict  # noqa: E402
+from toy_model import toy_joints, toy_official_dict
 
 
 def toy_template(seed=0):
@@ -232,6 +232,28 @@ def test_segment_distance_matches_brute_force():
 
 
 # --------------------------------------------------------------------------- pose space
+def test_pose_recipes_are_data_the_corpus_reads():
+    """The recipe file names each pose once, with a known kind, covers the presets, and the
+    reader applies it: the canonical poses are deterministic, and a recipe's steps matter
+    (dropping one changes that pose and no other)."""
+    recipes = ps.load_recipes()
+    names = [r["name"] for r in recipes]
+    assert len(names) == len(set(names)) >= 30
+    assert {r["kind"] for r in recipes} == {"gesture", "power", "intermediate", "precision"}
+    assert set(ps.PRESET_NAMES) <= set(names)
+    jm = ps.JointModel(toy_joints())
+    ik = ps.ThumbIK(jm, np.full(20, 8.0))
+    a = ps.make_poses(jm, ik, np.random.default_rng(0), jitter=0.0)
+    b = ps.make_poses(jm, ik, np.random.default_rng(5), jitter=0.0)
+    assert list(a) == names and all(np.array_equal(a[n][1], b[n][1]) for n in names)
+    changed = [dict(r, steps=r["steps"][1:]) if r["name"] == "claw" else r for r in recipes]
+    c = ps.make_poses(jm, ik, np.random.default_rng(0), jitter=0.0, recipes=changed)
+    assert [n for n in names if not np.array_equal(a[n][1], c[n][1])] == ["claw"]
+    with pytest.raises(ValueError, match="unknown kind"):
+        ps.make_poses(jm, ik, np.random.default_rng(0), recipes=[
+            {"name": "x", "kind": "gesture", "steps": [{"elbow": 3}]}])
+
+
 def test_pose_space_layout(pose):
     basis = pose["pose_basis"]
     assert basis.shape[0] >= 30 and basis.shape[1] == 57

@@ -1,4 +1,4 @@
-"""Properties of the anatomical template (issue 3, items 1-4 and 7), on the cached build.
+"""Properties of the anatomical template, on the cached build.
 
 The template is built by ``python -m nimble_addon.build.template`` into the (gitignored) build
 cache; CI never rebuilds the model, so these tests skip when the cache is absent.
@@ -11,7 +11,9 @@ import pytest
 
 from nimble_addon.constants import BONE_HEAD_JOINT, JOINT_PARENTS, JOINT_BONE
 
-CACHE = Path(__file__).resolve().parents[1] / "nimble_addon" / "data" / "build_cache" / "template.npz"
+CACHE = (
+    Path(__file__).resolve().parents[1] / "nimble_addon" / "data" / "build_cache" / "template.npz"
+)
 
 PAPER = {  # Li et al. 2022, per-tissue template sizes
     "bone_v": 3345, "bone_f": 6610,
@@ -23,7 +25,9 @@ PAPER = {  # Li et al. 2022, per-tissue template sizes
 @pytest.fixture(scope="module")
 def tpl():
     if not CACHE.exists():
-        pytest.skip(f"no cached template at {CACHE} (build it with `python -m nimble_addon.build.template`)")
+        pytest.skip(
+            f"no cached template at {CACHE} (build it with `python -m nimble_addon.build.template`)"
+        )
     with np.load(CACHE, allow_pickle=False) as z:
         t = {k: z[k] for k in z.files}
     t["bone_v_sep"], t["skin_v_sep"] = int(t["bone_v_sep"]), int(t["skin_v_sep"])
@@ -37,7 +41,12 @@ def winding():
     gp = pytest.importorskip("gpytoolbox", reason="inside tests need the build dependencies")
 
     def inside(P, V, F):
-        return gp.fast_winding_number(np.asarray(P, float), np.asarray(V, float), np.asarray(F, np.int32)) > 0.5
+        return (
+            gp.fast_winding_number(
+                np.asarray(P, float), np.asarray(V, float), np.asarray(F, np.int32)
+            )
+            > 0.5
+        )
 
     return inside
 
@@ -71,9 +80,14 @@ def _within(n, ref, tol=0.30):
 
 def test_counts_within_30_percent_of_the_paper(tpl):
     got = {
-        "bone_v": len(tpl["bone_v"]), "bone_f": len(tpl["bone_f"]),
-        "muscle_v": len(tpl["muscle_v"]), "muscle_f": len(tpl["muscle_f"]), "muscle_t": len(tpl["muscle_tets"]),
-        "skin_v": len(tpl["skin_v"]), "skin_f": len(tpl["skin_f"]), "skin_t": len(tpl["skin_tets"]),
+        "bone_v": len(tpl["bone_v"]),
+        "bone_f": len(tpl["bone_f"]),
+        "muscle_v": len(tpl["muscle_v"]),
+        "muscle_f": len(tpl["muscle_f"]),
+        "muscle_t": len(tpl["muscle_tets"]),
+        "skin_v": len(tpl["skin_v"]),
+        "skin_f": len(tpl["skin_f"]),
+        "skin_t": len(tpl["skin_tets"]),
     }
     bad = {k: (got[k], PAPER[k]) for k in PAPER if not _within(got[k], PAPER[k])}
     assert not bad, f"counts outside ±30 % of the paper: {bad}"
@@ -122,7 +136,9 @@ def test_tets_are_positive_and_bounded_by_the_surface(tpl, tissue):
     assert np.isclose(vol.sum(), _signed_volume(V, F), rtol=1e-6)
     bf = _boundary_faces(T)
     # the tet boundary is exactly the surface, with the same (outward) orientation
-    canon = lambda X: {tuple(np.roll(f, -int(np.argmin(f)))) for f in X}
+    def canon(X):
+        return {tuple(np.roll(f, -int(np.argmin(f)))) for f in X}
+
     assert canon(bf) == canon(F)
     assert len(np.unique(T)) == len(V), f"unused {tissue} vertices"
 
@@ -144,7 +160,9 @@ def test_no_bone_vertex_inside_a_muscle_and_groups_disjoint(tpl, winding):
         assert not winding(mv[others], mv, F).any(), f"other groups' vertices inside group {g}"
     part_f = tpl["bone_part"][tpl["bone_f"][:, 0]]
     for b in range(20):
-        assert not winding(mv, tpl["bone_v"], tpl["bone_f"][part_f == b]).any(), f"muscle inside bone {b}"
+        assert not winding(mv, tpl["bone_v"], tpl["bone_f"][part_f == b]).any(), (
+            f"muscle inside bone {b}"
+        )
 
 
 def test_bones_do_not_overlap(tpl, winding):
@@ -201,8 +219,12 @@ def test_joint_regressor_reproduces_and_tracks_the_joints(tpl):
     # each joint uses only the bones meeting at it
     for j in range(25):
         parts = set(np.unique(tpl["bone_part"][np.abs(jreg[j]) > 0]))
-        allowed = {JOINT_BONE[j], JOINT_BONE[JOINT_PARENTS[j]] if JOINT_PARENTS[j] >= 0 else 0} - {-1}
-        assert parts <= allowed, f"joint {j} regressed from bones {parts}, expected within {allowed}"
+        allowed = {JOINT_BONE[j], JOINT_BONE[JOINT_PARENTS[j]] if JOINT_PARENTS[j] >= 0 else 0} - {
+            -1
+        }
+        assert parts <= allowed, (
+            f"joint {j} regressed from bones {parts}, expected within {allowed}"
+        )
     # moving one bone rigidly moves only its own joints
     moved = bv.copy()
     sel = tpl["bone_part"] == BONE_HEAD_JOINT.index(11) if 11 in BONE_HEAD_JOINT else None
@@ -238,8 +260,13 @@ def test_skinning_weights(tpl):
     F = tpl["skin_f"]
     ws, sv = sw[tpl["skin_v_sep"]:], tpl["skin_v"]
     E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    grad = np.abs(ws[E[:, 0]] - ws[E[:, 1]]).sum(1) / np.linalg.norm(sv[E[:, 0]] - sv[E[:, 1]], axis=1)
-    assert np.quantile(grad, 0.99) < 0.15 and grad.max() < 0.4, (np.quantile(grad, 0.99), grad.max())
+    grad = np.abs(ws[E[:, 0]] - ws[E[:, 1]]).sum(1) / np.linalg.norm(
+        sv[E[:, 0]] - sv[E[:, 1]], axis=1
+    )
+    assert np.quantile(grad, 0.99) < 0.15 and grad.max() < 0.4, (
+        np.quantile(grad, 0.99),
+        grad.max(),
+    )
     # local: a fingertip's skin follows its own finger only
     tip = np.argmax(sv[:, 0])  # the middle fingertip (+x extreme)
     assert set(np.nonzero(ws[tip])[0]) <= {10, 11, 12, 13, 14}

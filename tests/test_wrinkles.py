@@ -1,4 +1,4 @@
-"""Skin wrinkles (issue 8): the pin weight map and the fold measure (numpy), the cloth set-up,
+"""Skin wrinkles: the pin weight map and the fold measure (numpy), the cloth set-up,
 bake and exact restore on a stand-in finger (always runs with bpy), the operator on a toy
 hand, and the checks on the packaged hand's thumb-adduction sequence (skips until the
 packaged model is built).
@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from nimble_addon import wrinkle_weights as ww
+from nimble_addon.constants import blender_to_model
 
 MAX_DEVIATION_MM = 4.0
 
@@ -120,6 +121,14 @@ from blender_helpers import (  # noqa: E402,F401 - fixtures
 )
 
 
+def _bake(W):
+    return importlib.import_module(W.__name__.rpartition(".")[0] + ".wrinkle_bake")
+
+
+def _nodes(W):
+    return importlib.import_module(W.__name__.rpartition(".")[0] + ".wrinkle_nodes")
+
+
 @pytest.fixture
 def W(addon):
     clear_scene()
@@ -162,7 +171,7 @@ def test_standin_cloth_folds_within_limits_and_turns_off_exactly(W):
     W.set_wrinkles(arm, True, pin_weights=S.free_weights(skin), quality=3)
     mods = [m.name for m in skin.modifiers]
     # after skinning; the skin-muscle collision once more at the very end
-    assert mods[-4:] == [W.STORE_MODIFIER, W.MODIFIER, W.LIMIT_MODIFIER,
+    assert mods[-4:] == [_nodes(W).STORE_MODIFIER, W.MODIFIER, _nodes(W).LIMIT_MODIFIER,
                          W.FINAL_COLLISION_MODIFIER]
     assert mods.index("NIMBLE Armature") < mods.index(W.MODIFIER)
     mod = W.wrinkle_modifier(arm)
@@ -174,8 +183,8 @@ def test_standin_cloth_folds_within_limits_and_turns_off_exactly(W):
         assert any(m.type == "COLLISION" for m in obj.modifiers)
         assert obj.name in mod.collision_settings.collection.objects
 
-    W.bake_wrinkles(arm, 1, 12)
-    assert mod.point_cache.is_baked and W.is_baked_for_frame(arm, 12)
+    _bake(W).bake_wrinkles(arm, 1, 12)
+    assert mod.point_cache.is_baked and _bake(W).is_baked_for_frame(arm, 12)
     scene.frame_set(12)
     cloth = S.evaluated_co(skin)
     faces = W._faces(skin.data)
@@ -208,17 +217,17 @@ def test_still_frame_bake_is_redone_when_the_pose_changes(W):
     scene.frame_start = scene.frame_end = 1
     S.bend(arm, np.radians(40))
     W.enable_wrinkles(arm, pin_weights=S.free_weights(skin), quality=2)
-    assert W.ensure_baked_for_frame(arm, 1, settle_frames=6)
+    assert _bake(W).ensure_baked_for_frame(arm, 1, settle_frames=6)
     pc = W.wrinkle_modifier(arm).point_cache
     assert (pc.frame_start, pc.frame_end) == (-5, 1) and pc.is_baked
-    assert not W.ensure_baked_for_frame(arm, 1, settle_frames=6)  # nothing changed
+    assert not _bake(W).ensure_baked_for_frame(arm, 1, settle_frames=6)  # nothing changed
     S.bend(arm, np.radians(20))
-    assert not W.is_baked_for_frame(arm, 1)
-    assert W.ensure_baked_for_frame(arm, 1, settle_frames=6)
-    assert W.ensure_scene_baked(scene, [1]) == []
-    assert W.bake_before_render(scene) == []  # the renderers' hook: nothing to do
+    assert not _bake(W).is_baked_for_frame(arm, 1)
+    assert _bake(W).ensure_baked_for_frame(arm, 1, settle_frames=6)
+    assert _bake(W).ensure_scene_baked(scene, [1]) == []
+    assert _bake(W).bake_before_render(scene) == []  # the renderers' hook: nothing to do
     S.bend(arm, np.radians(30))
-    assert W.bake_before_render(scene) == [arm]  # a new pose: baked again
+    assert _bake(W).bake_before_render(scene) == [arm]  # a new pose: baked again
     scene.frame_set(1)
     assert np.all(np.isfinite(S.evaluated_co(skin)))
 
@@ -307,7 +316,7 @@ def test_packaged_thumb_adduction_purlicue_folds(W, adducted_hand):
 
     arm = adducted_hand
     scene = bpy.context.scene
-    meshes = W.hand_meshes(arm)
+    meshes = {c["nimble_tissue"]: c for c in arm.children if "nimble_tissue" in c}
     skin, muscle = meshes["skin"], meshes["muscle"]
     # the cloth starts from the skin kept outside the muscles (the modifier stack: skinning,
     # correctives, collision, cloth); LBS + correctives alone leave a few vertices inside
@@ -319,18 +328,18 @@ def test_packaged_thumb_adduction_purlicue_folds(W, adducted_hand):
 
     arm.nimble.use_wrinkles = True
     assert W.is_enabled(arm)
-    W.bake_wrinkles(arm, 1, N_FRAMES)
+    _bake(W).bake_wrinkles(arm, 1, N_FRAMES)
     scene.frame_set(N_FRAMES)
     cloth = _evaluated(skin)
     assert np.all(np.isfinite(cloth))
 
     faces = W._faces(skin.data)
     surf = W._surface_mask(skin)
-    rest_mm = W.to_model(W.rest_skin(arm, skin))
-    joints_mm = W.to_model(W.rest_joints(arm))
+    rest_mm = blender_to_model(W.rest_skin(arm, skin))
+    joints_mm = blender_to_model(W.rest_joints(arm))
     region = ww.purlicue_region(rest_mm, joints_mm) & surf
-    d_plain = ww.fold_depth(W.to_model(plain), faces, region)
-    d_cloth = ww.fold_depth(W.to_model(cloth), faces, region)
+    d_plain = ww.fold_depth(blender_to_model(plain), faces, region)
+    d_cloth = ww.fold_depth(blender_to_model(cloth), faces, region)
     print(f"purlicue fold depth: plain {d_plain:.3f} mm, cloth {d_cloth:.3f} mm")
     assert d_cloth > d_plain
 

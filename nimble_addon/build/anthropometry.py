@@ -12,6 +12,8 @@ as the population mean, the published spreads and sex differences as the variati
 
 import numpy as np
 
+from ..pose_limits import hand_frame
+
 #: Where the numbers come from (also written into the build report and docs/MODEL.md).
 SOURCES = (
     "Gordon C.C. et al. (2014). 2012 Anthropometric Survey of U.S. Army Personnel (ANSUR II): "
@@ -123,18 +125,6 @@ DIGIT_BASE_JOINT = (2, 6, 11, 16, 21)  # thumb MCP, finger MCPs: where digit len
 
 def _unit(v):
     return v / np.linalg.norm(v)
-
-
-def hand_frame(joints):
-    """Hand axes from the 25 rest joints: (d distal, r radial (thumb side), n dorsal), each (3,).
-
-    d: wrist -> middle MCP; r: little MCP -> index MCP, made orthogonal to d; n = d x r.
-    """
-    d = _unit(joints[11] - joints[0])
-    r = joints[6] - joints[21]
-    r = _unit(r - (r @ d) * d)
-    n = np.cross(d, r)
-    return d, r, n
 
 
 def find_landmarks(skin_v, skin_surface, joints, skin_weights):

@@ -11,8 +11,6 @@ only); the pose correctives from ``nimble_addon.build.correctives.build_correcti
 """
 
 import argparse
-import importlib
-import importlib.util
 import json
 import platform
 import time
@@ -26,20 +24,13 @@ from ..loading import PACKAGED_MODEL_PATH
 from ..model import NimbleModel
 from . import anthropometry as anth
 from . import pose_space, report as report_mod, shape_space
+from .appearance import build_appearance
+from .correctives import build_correctives
 
 BUILDER_VERSION = "1"
 ROOT = Path(__file__).resolve().parents[2]
 REPORT_PATH = PACKAGED_MODEL_PATH.parent / "build_report.json"
 FIGURE_PATH = ROOT / "docs" / "images" / "template_rest.png"
-
-
-def _optional(module, attr):
-    """The attribute of an optional build module, or None when the module does not exist."""
-    name = f"{__package__}.{module}"
-    if importlib.util.find_spec(name) is None:
-        return None
-    mod = importlib.import_module(name)
-    return getattr(mod, attr, None)
 
 
 def build_model(template, seed=0, n_subjects=shape_space.N_SUBJECTS,
@@ -73,7 +64,42 @@ def build_model(template, seed=0, n_subjects=shape_space.N_SUBJECTS,
     log(f"pose space: {pose['report']['poses']} poses, explained@30 "
         f"{pose['report']['explained_variance'][30]:.3f} ({timings['pose_space_s']:.1f} s)")
 
-    info = {
+    info = _model_info(seed, n_subjects, shape, pose)
+    model = _new_model(template, shape, pose, surface, info)
+
+    if textures:
+        t = time.time()
+        space, appearance_report = build_appearance(template, seed)
+        model.textures_space = space
+        model.validate()
+        timings["appearance_s"] = time.time() - t
+        log(f"appearance: {sorted(space)} ({timings['appearance_s']:.1f} s)")
+    else:
+        appearance_report = {"status": "skipped (--no-textures)"}
+
+    if simulate_workers:
+        t = time.time()
+        simulate_physics(model, simulate_workers, log=log)
+        timings["physics_s"] = time.time() - t
+
+    correctives_report = {"status": "all_pbs is zeros (pose correctives not learned)"}
+    if correctives:
+        t = time.time()
+        pbs, correctives_report = build_correctives(model, seed)
+        model.all_pbs = np.asarray(pbs, dtype=np.float64)
+        model.validate()
+        timings["correctives_s"] = time.time() - t
+
+    checks = model_checks(model, shape["landmarks"], seed)
+    timings["total_s"] = time.time() - t_start
+    rep = _build_report(model, info, seed, shape, pose, appearance_report,
+                        correctives_report, checks, timings)
+    return model, rep, {"shape": shape, "pose": pose}
+
+
+def _model_info(seed, n_subjects, shape, pose):
+    """The ``info`` strings stored in the packaged model."""
+    return {
         "builder": f"nimble_addon.build v{BUILDER_VERSION}",
         "seed": str(seed),
         "built_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -84,6 +110,13 @@ def build_model(template, seed=0, n_subjects=shape_space.N_SUBJECTS,
                                          for k, v in shape["landmarks"].items()}),
         "pose_rest_preset": "rest = relaxed natural pose; flat = all-zero pose_aa (template)",
     }
+
+
+def _new_model(template, shape, pose, surface, info):
+    """The NimbleModel of the template, shape and pose spaces (no correctives, no textures)."""
+    nb, ns = int(template["bone_v_sep"]), int(template["skin_v_sep"])
+    jreg = np.asarray(template["jreg_bone"], dtype=np.float64)
+    vert = shape["vert"]
     attach = None
     if template.get("attach_vertex") is not None:
         attach = {"vertex": np.asarray(template["attach_vertex"]),
@@ -94,7 +127,7 @@ def build_model(template, seed=0, n_subjects=shape_space.N_SUBJECTS,
         val = template.get(key)
         return None if val is None else np.asarray(val)
 
-    model = NimbleModel(
+    return NimbleModel(
         vert=vert,
         bone_v_sep=nb,
         skin_v_sep=ns,
@@ -124,37 +157,11 @@ def build_model(template, seed=0, n_subjects=shape_space.N_SUBJECTS,
         info=info,
     )
 
-    appearance_report = {"status": "skipped: nimble_addon.build.appearance not present"}
-    if textures:
-        fn = _optional("appearance", "build_appearance")
-        if fn is not None:
-            t = time.time()
-            space, appearance_report = fn(template, seed)
-            model.textures_space = space
-            model.validate()
-            timings["appearance_s"] = time.time() - t
-            log(f"appearance: {sorted(space)} ({timings['appearance_s']:.1f} s)")
-    else:
-        appearance_report = {"status": "skipped (--no-textures)"}
 
-    if simulate_workers:
-        t = time.time()
-        simulate_physics(model, simulate_workers, log=log)
-        timings["physics_s"] = time.time() - t
-
-    correctives_report = {"status": "all_pbs is zeros (pose correctives: issue 4)"}
-    if correctives:
-        fn = _optional("correctives", "build_correctives")
-        if fn is not None:
-            t = time.time()
-            pbs, correctives_report = fn(model, seed)
-            model.all_pbs = np.asarray(pbs, dtype=np.float64)
-            model.validate()
-            timings["correctives_s"] = time.time() - t
-
-    checks = model_checks(model, shape["landmarks"], seed)
-    timings["total_s"] = time.time() - t_start
-    rep = {
+def _build_report(model, info, seed, shape, pose, appearance_report, correctives_report, checks,
+                  timings):
+    """The build report (``build_report.json``)."""
+    return {
         "builder": info["builder"],
         "built_utc": info["built_utc"],
         "seeds": {"shape_population": seed, "pose_corpus": seed, "theta_check": seed + 7,
@@ -171,7 +178,6 @@ def build_model(template, seed=0, n_subjects=shape_space.N_SUBJECTS,
         "build_time_s": timings,
         "platform": {"python": platform.python_version(), "numpy": np.__version__},
     }
-    return model, rep, {"shape": shape, "pose": pose}
 
 
 def simulate_physics(model, workers=2, log=print):
@@ -196,14 +202,14 @@ def model_checks(model, landmarks, seed=0, n=16):
     """Quick property checks of a built model (also in tests/test_packaged_model.py)."""
     rng = np.random.default_rng(seed + 11)
     out = {}
-    nb, ns = int(model.bone_v_sep), int(model.skin_v_sep)
+    ns = int(model.skin_v_sep)
     rest_j = model.rest_joints()[0]
     rest = anth.measure(model.vert[ns:], rest_j, landmarks)
     out["rest_hand_length_mm"] = float(rest["hand_length_mm"])
     out["rest_hand_breadth_mm"] = float(rest["hand_breadth_mm"])
     out["rest_hand_thickness_mm"] = float(rest["hand_thickness_mm"])
     theta = rng.standard_normal((n, N_POSE_PCA))
-    posed = model.forward(theta=theta)
+    posed = model.forward(dtype=np.float64, theta=theta)
     part = model.bone_part
     err = 0.0
     if part is not None:
@@ -214,14 +220,14 @@ def model_checks(model, landmarks, seed=0, n=16):
             err = max(err, float(np.abs(d - d0).max()))
     out["bone_rigidity_max_error_mm"] = err
     betas = np.array([[-2.0] + [0.0] * (N_SHAPE_PCA - 1), [2.0] + [0.0] * (N_SHAPE_PCA - 1)])
-    shaped = model.forward(beta=betas, pose_aa=np.zeros((20, 3)))
+    shaped = model.forward(dtype=np.float64, beta=betas, pose_aa=np.zeros((20, 3)))
     m = anth.measure(shaped.skin_v, shaped.rest_joints, landmarks)
     out["beta0_pm2_hand_length_mm"] = [float(x) for x in m["hand_length_mm"]]
     sem = model.shape_semantic
     errs = []
     for hl, hb in ((170.0, 76.0), (185.0, 85.0), (200.0, 92.0)):
         beta = sem["matrix"] @ np.array([hl, hb]) + sem["offset"]
-        o = model.forward(beta=beta[:N_SHAPE_PCA], pose_aa=np.zeros((20, 3)))
+        o = model.forward(dtype=np.float64, beta=beta[:N_SHAPE_PCA], pose_aa=np.zeros((20, 3)))
         mm = anth.measure(o.skin_v[0], o.rest_joints[0], landmarks)
         errs.append([hl, hb, float(mm["hand_length_mm"]), float(mm["hand_breadth_mm"])])
     out["semantic_roundtrip_requested_vs_measured_mm"] = errs
@@ -258,6 +264,9 @@ def main(argv=None):
     rep = {"template": template_report(template), **rep}
     rep["build_time_s"]["template_s"] = t_template
     path = save_packaged(model, args.out)
+    from .keypoints import write_regressor
+
+    rep["keypoints_dataset21"] = write_regressor(model)
     rep["build_time_s"]["save_s"] = time.time() - t
     rep["packaged_file"] = {"path": str(path.relative_to(ROOT)) if path.is_relative_to(ROOT)
                             else str(path), "size_mb": path.stat().st_size / 1e6,

@@ -1,4 +1,4 @@
-"""Pose correctives ``all_pbs`` learned from volumetric physics (issue 4; docs/PHYSICS.md).
+"""Pose correctives ``all_pbs`` learned from volumetric physics (docs/PHYSICS.md).
 
     python -m nimble_addon.build.correctives [--model nimble_addon/data/nimble_model.npz]
         [--simulate] [--workers 2] [--no-render]
@@ -88,7 +88,7 @@ def _posed(model, pose_aa, pbs=None):
     try:
         if pbs is not None:
             model.all_pbs = pbs
-        return model.forward(pose_aa=pose_aa).vertices
+        return model.forward(dtype=np.float64, pose_aa=pose_aa).vertices
     finally:
         model.all_pbs = keep
 
@@ -143,7 +143,6 @@ def learn_correctives(model, seed=0, log=print, simulate=False, workers=1):
     res_all = learn.unskin(sim, P, X, vid)
     feats = learn.pose_features(P)
     sets = learn.bone_sets(sim, vid)
-    lbs_all = None
     val_err = {}
     for lam in LAMBDAS:
         blocks = learn.fit(feats[fit_tr], res_all[fit_tr], sets, lam)
@@ -262,7 +261,7 @@ def _collision_figures(model, pbs, pa):
     keep = model.all_pbs
     model.all_pbs = pbs
     try:
-        out = model.forward(pose_aa=pa)
+        out = model.forward(dtype=np.float64, pose_aa=pa)
         collision.resolve_skin_muscle(out.skin_v[0], out.muscle_v[0], model)  # warm the cache
         ms, n_in, n_after = [], 0, 0
         for b in range(len(pa)):
@@ -313,7 +312,7 @@ def main(argv=None):
             from .physics import render
 
             rep["figures"] = render.render_comparisons(out)
-        except Exception as exc:  # a render failure must not lose the learned model
+        except Exception as exc:  # noqa: BLE001 - a render failure must not lose the learned model
             rep["figures"] = f"render failed: {exc}"
     report_path = a.report or out.parent / "build_report.json"
     full = json.loads(report_path.read_text()) if report_path.exists() else {}

@@ -1,32 +1,22 @@
 """The pose space: anatomical joint model, a pose corpus (grasp taxonomy, gestures, natural
 poses), its PCA, named presets, and plausibility checks.
 
-Joint model. Each of the 19 non-root bones rotates about axes built from the rest joints, in the
-model frame (which is the parent's rest frame, since the kinematic chain composes
-``G_j = G_parent · [R_bone | J_j - J_parent]``): flexion about the bone's radial axis (positive
-moves the bone towards the palm), abduction about its dorsal axis (positive moves it radially,
-towards the thumb), axial twist about the bone itself. A bone's axis-angle is the linear
-combination ``aa = Σ_dof radians(q_dof - rest_dof) · axis_dof`` (a swing/twist vector in the
-bone's anatomical frame), so the corpus, its PCA mean and every PCA combination stay exactly in
-the span of the anatomical degrees of freedom, and any axis-angle decomposes back into joint
-angles by projection. Angles ``q`` are anatomical, in degrees: 0 = straight along the parent bone
-(phalanges), measured from the template's own rest offsets; CMC angles are 0 at the template's
-rest, except the thumb's, which are absolute (palmar / radial abduction of metacarpal I
-against the palm and metacarpal II).
-
-DOFs: thumb CMC 2 (+ a coupled pronation), MCP 2, IP 1; finger CMC 2 (small; + a tiny twist),
-MCP 2 (+ a small passive twist), PIP 1, DIP 1 (DIP ≈ 2/3 PIP in the corpus).
+The joint model (DOFs, ranges, axes) and the bone-capsule interpenetration test are the
+core's (``nimble_addon/pose_limits.py``), so the batch checks its poses with the same code at
+run time; they are re-exported here.
 """
+
+import tomllib
+from pathlib import Path
 
 import numpy as np
 
-from ..constants import BONE_HEAD_JOINT, BONE_NAMES, BONE_TAIL_JOINT, N_BONES
-from ..forward import kinematic_chain
-from ..rotations import aa_to_matrix
-from . import anthropometry as anth
+from ..constants import BONE_HEAD_JOINT, BONE_NAMES, BONE_TAIL_JOINT
+from ..pose_limits import (  # noqa: F401 - the joint model and the capsule test live in the core
+    DIGIT_OF_BONE, DOF_INDEX, DOF_LOWER, DOF_NAMES, DOF_UPPER, DOFS, FINGERS, N_DOF, PHALANGES,
+    JointModel, capsule_pairs, interpenetration, segment_distance, soft_radii)
 from .shape_space import explained_at, pca
 
-FINGERS = ("index", "middle", "ring", "little")
 
 #: Sources of the joint model and the corpus (also in the build report and docs/MODEL.md).
 SOURCES = (
@@ -45,189 +35,8 @@ SOURCES = (
 )
 N_POSES_TARGET = 1600
 
-# --------------------------------------------------------------------------- the DOF table
-# name, bone, axis ('flex', 'abd', 'twist'), lower, upper (degrees, anatomical).
-# Sources: functional/normal active ranges (AAOS; Hume et al. 1990 J. Hand Surg. 15A:240-243;
-# Kapandji, The Physiology of the Joints, vol. 1), rounded. CMC ranges of fingers from the
-# mobility of metacarpals IV-V (cupping of the palm; El-Shennawy et al. 2001).
-_FINGER_RANGES = {
-    # cmc_flex, cmc_abd, mcp_flex, mcp_abd (radial +)
-    "index": ((-3, 5), (-3, 3), (-25, 90), (-15, 25)),
-    "middle": ((-3, 5), (-3, 3), (-25, 95), (-20, 20)),
-    "ring": ((-5, 12), (-5, 5), (-25, 95), (-20, 15)),
-    "little": ((-5, 25), (-8, 8), (-25, 95), (-25, 15)),
-}
-
-
-def _dof_table():
-    rows = [
-        ("thumb_cmc_palmar_abd", 1, "pabd", -10, 60),
-        ("thumb_cmc_radial_abd", 1, "rabd", 5, 60),
-        ("thumb_cmc_pronation", 1, "twist", -10, 45),
-        ("thumb_mcp_flex", 2, "flex", -15, 65),
-        ("thumb_mcp_abd", 2, "abd", -15, 15),
-        ("thumb_ip_flex", 3, "flex", -20, 85),
-    ]
-    for k, f in enumerate(FINGERS):
-        met = 4 + 4 * k
-        cf, ca, mf, ma = _FINGER_RANGES[f]
-        rows += [
-            (f"{f}_cmc_flex", met, "flex", *cf),
-            (f"{f}_cmc_abd", met, "abd", *ca),
-            (f"{f}_cmc_twist", met, "twist", -3, 3),
-            (f"{f}_mcp_flex", met + 1, "flex", *mf),
-            (f"{f}_mcp_abd", met + 1, "abd", *ma),
-            (f"{f}_mcp_twist", met + 1, "twist", -10, 10),
-            (f"{f}_pip_flex", met + 2, "flex", -5, 110),
-            (f"{f}_dip_flex", met + 3, "flex", -10, 85),
-        ]
-    return rows
-
-
-DOFS = _dof_table()
-DOF_NAMES = tuple(r[0] for r in DOFS)
-DOF_INDEX = {name: i for i, name in enumerate(DOF_NAMES)}
-N_DOF = len(DOFS)
-DOF_LOWER = np.array([r[3] for r in DOFS], dtype=np.float64)
-DOF_UPPER = np.array([r[4] for r in DOFS], dtype=np.float64)
-
-
-def _unit(v):
-    return v / np.linalg.norm(v)
-
-
-def _perp(v, a):
-    return _unit(v - (v @ a) * a)
-
-
-def _signed_angle(a_from, a_to, axis):
-    """Degrees rotating a_from to a_to about axis (both projected to the plane normal to it)."""
-    u, w = _perp(a_from, axis), _perp(a_to, axis)
-    return np.degrees(np.arctan2(np.cross(u, w) @ axis, u @ w))
-
-
-class JointModel:
-    """The anatomical joint axes and rest offsets of a hand, from its 25 rest joints (mm).
-
-    Attributes: joints (25, 3); axes (N_DOF, 3) unit rotation axis of each DOF (model frame);
-    dof_bone (N_DOF,); rest (N_DOF,) anatomical angle of the template's rest pose (degrees);
-    lower, upper (N_DOF,) ranges (widened to include the rest where the template sits outside);
-    W (57, N_DOF) radians-per-degree map from (q - rest) to the 19 bones' axis-angles;
-    bone_axis, bone_radial, bone_dorsal, bone_pulp (20, 3) rest directions per bone.
-    """
-
-    def __init__(self, joints):
-        joints = np.asarray(joints, dtype=np.float64)
-        self.joints = joints
-        d, r, n = anth.hand_frame(joints)
-        self.hand = (d, r, n)
-        a = np.array([_unit(joints[BONE_TAIL_JOINT[b]] - joints[BONE_HEAD_JOINT[b]])
-                      for b in range(N_BONES)])
-        radial = np.array([_perp(r, a[b]) for b in range(N_BONES)])
-        dorsal = np.cross(a, radial)
-        pulp = -dorsal.copy()
-        # Thumb: it flexes towards the base of the little finger, palmar of the palm.
-        target = joints[21] - 15.0 * n
-        for b in (2, 3):
-            pulp[b] = _perp(target - joints[BONE_HEAD_JOINT[b]], a[b])
-            dorsal[b] = -pulp[b]
-            radial[b] = np.cross(dorsal[b], a[b])
-        self.bone_axis, self.bone_radial, self.bone_dorsal, self.bone_pulp = a, radial, dorsal, pulp
-
-        axes = np.zeros((N_DOF, 3))
-        rest = np.zeros(N_DOF)
-        # Thumb CMC.
-        a1 = a[1]
-        p1 = _perp(-n, a1)                       # palmar, normal to metacarpal I
-        rho = _perp(r - (r @ p1) * p1, a1)       # radial, normal to both
-        axes[DOF_INDEX["thumb_cmc_palmar_abd"]] = np.cross(a1, p1)
-        axes[DOF_INDEX["thumb_cmc_radial_abd"]] = np.cross(a1, rho)
-        # Pronation: the sign that turns the thumb's pulp towards the palm (-n).
-        tw = a1 if np.cross(a1, pulp[2]) @ (-n) > 0 else -a1
-        axes[DOF_INDEX["thumb_cmc_pronation"]] = tw
-        rest[DOF_INDEX["thumb_cmc_palmar_abd"]] = np.degrees(np.arcsin(np.clip(a1 @ -n, -1, 1)))
-        a1p, a2p = _perp(a1, n), _perp(a[4], n)
-        ang = np.degrees(np.arccos(np.clip(a1p @ a2p, -1, 1)))
-        rest[DOF_INDEX["thumb_cmc_radial_abd"]] = ang if (a1p - a2p) @ r >= 0 else -ang
-        # Thumb MCP / IP.
-        axes[DOF_INDEX["thumb_mcp_flex"]] = np.cross(a[2], pulp[2])
-        axes[DOF_INDEX["thumb_mcp_abd"]] = pulp[2]
-        axes[DOF_INDEX["thumb_ip_flex"]] = np.cross(a[3], pulp[3])
-        rest[DOF_INDEX["thumb_mcp_flex"]] = _signed_angle(a[1], a[2],
-                                                          axes[DOF_INDEX["thumb_mcp_flex"]])
-        rest[DOF_INDEX["thumb_mcp_abd"]] = _signed_angle(a[1], a[2],
-                                                         axes[DOF_INDEX["thumb_mcp_abd"]])
-        rest[DOF_INDEX["thumb_ip_flex"]] = _signed_angle(a[2], a[3],
-                                                         axes[DOF_INDEX["thumb_ip_flex"]])
-        # Fingers: flexion about the radial axis (moves towards the palm), abduction about the
-        # dorsal axis (moves radially), twist about the bone.
-        for k, f in enumerate(FINGERS):
-            met = 4 + 4 * k
-            for name, b, kind in ((f"{f}_cmc_flex", met, "flex"), (f"{f}_cmc_abd", met, "abd"),
-                                  (f"{f}_cmc_twist", met, "twist"),
-                                  (f"{f}_mcp_flex", met + 1, "flex"),
-                                  (f"{f}_mcp_abd", met + 1, "abd"),
-                                  (f"{f}_mcp_twist", met + 1, "twist"),
-                                  (f"{f}_pip_flex", met + 2, "flex"),
-                                  (f"{f}_dip_flex", met + 3, "flex")):
-                axis = {"flex": radial[b], "abd": dorsal[b], "twist": a[b]}[kind]
-                axes[DOF_INDEX[name]] = axis
-                if kind == "flex" and b != met:  # phalanx flexion: offset against the parent
-                    rest[DOF_INDEX[name]] = _signed_angle(a[b - 1], a[b], axis)
-        self.axes = axes
-        self.rest = rest
-        self.dof_bone = np.array([row[1] for row in DOFS])
-        self.lower = np.minimum(DOF_LOWER, rest - 1.0)
-        self.upper = np.maximum(DOF_UPPER, rest + 1.0)
-        W = np.zeros((57, N_DOF))
-        for i, b in enumerate(self.dof_bone):
-            W[3 * (b - 1): 3 * b, i] = np.radians(1.0) * axes[i]
-        self.W = W
-        self._W_pinv = np.linalg.pinv(W)
-
-    # ------------------------------------------------------------------ conversions
-    def to_aa57(self, q):
-        """q (..., N_DOF) anatomical degrees -> (..., 57) axis-angles of bones 1..19."""
-        return (np.asarray(q) - self.rest) @ self.W.T
-
-    def to_pose_aa(self, q):
-        """q (..., N_DOF) -> pose_aa (..., 20, 3) with a zero root."""
-        aa = self.to_aa57(q)
-        out = np.zeros(aa.shape[:-1] + (20, 3))
-        out[..., 1:, :] = aa.reshape(aa.shape[:-1] + (19, 3))
-        return out
-
-    def from_aa57(self, aa57):
-        """(..., 57) -> (q (..., N_DOF) degrees, off-DOF residual (...) radians)."""
-        aa57 = np.asarray(aa57)
-        rel = aa57 @ self._W_pinv.T
-        resid = np.linalg.norm(aa57 - rel @ self.W.T, axis=-1)
-        return self.rest + rel, resid
-
-    def clip(self, q):
-        return np.clip(q, self.lower, self.upper)
-
-    def within(self, q, tol=0.0):
-        """(..., N_DOF) bool: inside the ranges (tol degrees of slack)."""
-        return (q >= self.lower - tol) & (q <= self.upper + tol)
-
-    # ------------------------------------------------------------------ kinematics
-    def posed(self, q):
-        """q (B, N_DOF) -> world transforms (B, 25, 4, 4) of the joints at the rest joints."""
-        pose_aa = self.to_pose_aa(np.atleast_2d(q))
-        rot = aa_to_matrix(pose_aa)
-        b = rot.shape[0]
-        world, _ = kinematic_chain(rot, np.broadcast_to(self.joints, (b, 25, 3)).copy())
-        return world
-
 
 # --------------------------------------------------------------------------- poses by recipe
-def _relaxed_fingers():
-    """A natural resting cascade, index to little (mcp, pip, dip, abd)."""
-    return {"index": (20, 28, 12, 4), "middle": (26, 34, 15, 0), "ring": (32, 38, 17, -4),
-            "little": (38, 42, 20, -9)}
-
-
 class PoseRecipe:
     """Builds anatomical angle vectors from readable finger / thumb settings."""
 
@@ -368,137 +177,37 @@ def _pads_point(ik, world, bones, offset):
     return np.mean(pts, axis=0) + offset * n
 
 
-def make_poses(jm, ik, rng, jitter=1.0):
-    """All recipes: {name: (kind, q)} with kind 'gesture', 'power', 'intermediate',
-    'precision'. jitter scales the random variation of the recipes (0 -> the canonical pose,
-    used for the presets)."""
+#: The pose recipes, as data (see the file's header for the step and value forms).
+RECIPES_PATH = Path(__file__).with_name("pose_recipes.toml")
+_FINGER_ARGS = ("mcp", "pip", "dip", "abd", "cmc", "twist")
+_THUMB_ARGS = ("pron", "mcp_abd")
+_IK_ARGS = ("frac", "side", "gap", "thumb_frac", "reg")
+
+
+def load_recipes(path=RECIPES_PATH):
+    """[{name, kind, steps}, ...] of the recipe file."""
+    with open(path, "rb") as fh:
+        return tomllib.load(fh)["pose"]
+
+
+def make_poses(jm, ik, rng, jitter=1.0, recipes=None):
+    """All recipes (``pose_recipes.toml``): {name: (kind, q)} with kind 'gesture', 'power',
+    'intermediate', 'precision'. jitter scales the random variation of the recipes (0 -> the
+    canonical pose, used for the presets)."""
     R = PoseRecipe(jm)
 
     def u(lo, hi):
         """Uniform in [lo, hi] when jittering, the middle otherwise."""
         return lo + (hi - lo) * (rng.random() if jitter > 0 else 0.5)
 
-    def fist_fingers(q, f, k=1.0):
-        return R.finger(q, f, u(80, 90) * k, u(95, 105) * k, u(55, 65) * k)
+    def value(v):
+        if isinstance(v, list):
+            return u(*v)
+        if isinstance(v, dict):
+            draw = u(*v["uniform"])
+            return v.get("add", 0) + v.get("scale", 1) * draw
+        return v
 
-    out = {}
-
-    # ---------------------------------------------------------------- gestures
-    q = R.base()
-    out["flat"] = ("gesture", q)
-
-    q = R.base()
-    for f, (m, p, d, a) in _relaxed_fingers().items():
-        R.finger(q, f, m + u(-5, 5), p + u(-5, 5), d + u(-4, 4), a + u(-2, 2))
-    R.thumb(q, u(30, 40), u(22, 32), u(8, 16), u(8, 18))
-    out["rest"] = ("gesture", q)
-
-    q = R.base()
-    spread = {"index": 20, "middle": 2, "ring": -12, "little": -25}
-    for f in FINGERS:
-        R.finger(q, f, u(-10, 0), u(0, 5), u(0, 5), spread[f] + u(-3, 3))
-    R.thumb(q, u(5, 15), u(48, 58), u(-5, 5), u(-10, 0))
-    out["spread"] = ("gesture", q)
-
-    q = R.base()
-    for f in FINGERS:
-        fist_fingers(q, f)
-    R.thumb(q, 25, 15, 45, 35, pron=20)
-    q = ik.solve(q, 6, frac=0.5, side="dorsal")  # thumb over the index's middle phalanx
-    out["fist"] = ("gesture", q)
-
-    q = R.base()
-    R.finger(q, "index", u(0, 8), u(0, 6), u(0, 4))
-    for f in FINGERS[1:]:
-        fist_fingers(q, f)
-    R.thumb(q, 25, 15, 40, 30, pron=20)
-    q = ik.solve(q, 10, frac=0.5, side="dorsal")
-    out["point"] = ("gesture", q)
-
-    q = R.base()
-    R.finger(q, "index", u(0, 8), u(0, 6), u(0, 4), abd=u(10, 15))
-    R.finger(q, "middle", u(0, 8), u(0, 6), u(0, 4), abd=u(-12, -7))
-    for f in ("ring", "little"):
-        fist_fingers(q, f)
-    R.thumb(q, 30, 10, 40, 30, pron=25)
-    q = ik.solve(q, 14, frac=0.5, side="dorsal")  # over the ring's middle phalanx
-    out["peace"] = ("gesture", q)
-
-    q = R.base()
-    R.finger(q, "index", u(0, 8), u(0, 6), u(0, 4), abd=u(8, 12))
-    R.finger(q, "middle", u(0, 8), u(0, 6), u(0, 4), abd=u(-2, 2))
-    R.finger(q, "ring", u(0, 8), u(0, 6), u(0, 4), abd=u(-12, -8))
-    fist_fingers(q, "little")
-    R.thumb(q, 35, 5, 45, 35, pron=30)
-    q = ik.solve(q, 18, frac=0.5, side="dorsal")  # over the little's middle phalanx
-    out["three"] = ("gesture", q)
-
-    q = R.base()
-    for f, a in zip(FINGERS, (8, 0, -8, -15)):
-        R.finger(q, f, u(0, 6), u(0, 6), u(0, 4), abd=a)
-    R.thumb(q, u(20, 30), u(5, 12), u(35, 45), u(25, 35), pron=20)
-    out["four"] = ("gesture", q)
-
-    q = R.base()
-    R.finger(q, "index", u(35, 45), u(50, 60), u(30, 40))
-    for f, (m, p, a) in zip(FINGERS[1:], ((15, 12, 0), (18, 14, -6), (22, 16, -12))):
-        R.finger(q, f, m + u(-5, 5), p + u(-5, 5), abd=a)
-    R.thumb(q, 45, 25, 20, 15)
-    q = ik.solve(q, 7, frac=0.75, side="pulp")  # thumb pulp on the index pulp
-    out["ok"] = ("gesture", q)
-
-    q = R.base()
-    R.finger(q, "index", u(38, 48), u(45, 55), u(25, 35))
-    for f, (m, p) in zip(FINGERS[1:], ((40, 50), (45, 55), (50, 60))):
-        R.finger(q, f, m + u(-5, 5), p + u(-5, 5))
-    R.thumb(q, 45, 25, 20, 15)
-    q = ik.solve(q, 7, frac=0.85, side="pulp", thumb_frac=0.85)  # tip to tip
-    out["pinch"] = ("gesture", q)
-
-    q = R.base()
-    for f in FINGERS:
-        fist_fingers(q, f)
-    R.thumb(q, u(5, 12), u(30, 40), u(-5, 5), u(-10, 0), pron=0)
-    out["thumbs_up"] = ("gesture", q)
-
-    q = R.base()
-    R.finger(q, "index", u(0, 8), u(0, 6), u(0, 4))
-    for f in FINGERS[1:]:
-        fist_fingers(q, f)
-    R.thumb(q, u(5, 12), u(40, 50), u(-5, 5), u(-10, 0), pron=0)
-    out["gun"] = ("gesture", q)
-
-    q = R.base()
-    for f in ("middle", "ring"):
-        fist_fingers(q, f)
-    R.finger(q, "index", u(0, 8), u(0, 6), u(0, 4), abd=u(5, 10))
-    R.finger(q, "little", u(0, 8), u(0, 6), u(0, 4), abd=u(-15, -8))
-    R.thumb(q, 30, 10, 40, 30, pron=25)
-    q = ik.solve(q, 10, frac=0.5, side="dorsal")
-    out["horns"] = ("gesture", q)
-
-    q = R.base()
-    for f in ("index", "middle", "ring"):
-        fist_fingers(q, f)
-    R.finger(q, "little", u(0, 6), u(0, 6), u(0, 4), abd=u(-25, -18))
-    R.thumb(q, u(5, 12), u(48, 58), u(-5, 5), u(-10, 0), pron=0)
-    out["shaka"] = ("gesture", q)
-
-    q = R.base()
-    for f, a in zip(FINGERS, (12, 0, -8, -16)):
-        R.finger(q, f, u(15, 25), u(65, 80), u(60, 75), abd=a)
-    R.thumb(q, 40, 30, 15, 45)
-    out["claw"] = ("gesture", q)
-
-    q = R.base()
-    for f, a in zip(FINGERS, (-2, 0, 1, 2)):
-        R.finger(q, f, u(0, 6), u(0, 5), u(0, 4), abd=a)
-    R.thumb(q, 5, 12, 10, 10, pron=0)
-    q = ik.solve(q, 5, frac=0.45, side="radial", reg=0.05)  # against the index's radial side
-    out["thumb_adduction"] = ("gesture", q)
-
-    # ---------------------------------------------------------------- grasp taxonomy
-    # Feix et al. 2016 (the GRASP taxonomy): power / intermediate / precision.
     def wrap(q, k, thumb_over=None, index_ext=False):
         """Cylinder wrap, k in [0, 1]: 0 large diameter, 1 small diameter."""
         for f in FINGERS:
@@ -512,135 +221,34 @@ def make_poses(jm, ik, rng, jitter=1.0):
             q = ik.solve(q, thumb_over, frac=0.5, side="dorsal", reg=0.05)
         return q
 
-    out["grasp"] = ("power", wrap(R.base(), 0.35 + 0 * u(0, 1)))                 # medium wrap
-    out["large_diameter"] = ("power", wrap(R.base(), u(0.0, 0.2)))
-    out["small_diameter"] = ("power", wrap(R.base(), u(0.75, 0.9), thumb_over=6))
-    out["medium_wrap"] = ("power", wrap(R.base(), u(0.3, 0.55)))
-    q = wrap(R.base(), u(0.5, 0.7))
-    R.thumb(q, u(5, 10), u(10, 18), u(5, 15), u(5, 15), pron=0)
-    out["adducted_thumb"] = ("power", ik.solve(q, 5, frac=0.4, side="radial", reg=0.05))
-    out["light_tool"] = ("power", wrap(R.base(), u(0.6, 0.8), thumb_over=6, index_ext=True))
-    out["index_finger_extension"] = ("power", wrap(R.base(), u(0.8, 0.95), thumb_over=10,
-                                                   index_ext=True))
-    q = R.base()
-    for f, a in zip(FINGERS, (10, 0, -8, -18)):
-        m = u(30, 45)
-        R.finger(q, f, m, u(30, 50), u(20, 35), abd=a)
-    R.thumb(q, u(45, 55), u(20, 30), u(10, 20), u(10, 20))
-    out["power_sphere"] = ("power", q)
-    q = R.base()
-    for f, a in zip(FINGERS, (15, 2, -10, -22)):
-        R.finger(q, f, u(15, 30), u(20, 35), u(10, 25), abd=a)
-    R.thumb(q, u(30, 40), u(40, 50), u(0, 10), u(0, 10))
-    out["power_disk"] = ("power", q)
-    q = R.base()
-    for f in FINGERS:
-        R.finger(q, f, u(0, 15), u(75, 90), u(45, 60))
-    R.thumb(q, u(15, 25), u(20, 30), u(0, 10), u(0, 10))
-    out["hook"] = ("power", q)
-    q = R.base()
-    for f in FINGERS:
-        R.finger(q, f, u(40, 60), u(0, 10), u(0, 5))
-    R.thumb(q, u(40, 50), u(20, 30), u(5, 15), u(-5, 5))
-    out["extension_type"] = ("power", q)
+    def apply(q, step):
+        if "finger" in step:
+            kw = {a: value(step[a]) for a in _FINGER_ARGS if a in step}
+            R.finger(q, step["finger"], kw.pop("mcp"), kw.pop("pip"), **kw)
+        elif "fist" in step:
+            for f in step["fist"]:
+                R.finger(q, f, u(80, 90) * 1.0, u(95, 105) * 1.0, u(55, 65) * 1.0)
+        elif "thumb" in step:
+            angles = [value(v) for v in step["thumb"]]
+            R.thumb(q, *angles, **{a: value(step[a]) for a in _THUMB_ARGS if a in step})
+        elif "ik" in step:
+            q = ik.solve(q, step["ik"], **{a: step[a] for a in _IK_ARGS if a in step})
+        elif "ik_pads" in step:
+            bones, offset = tuple(step["ik_pads"]), value(step["offset"])
+            q = ik.solve_to_point(q, lambda world: _pads_point(ik, world, bones, offset))
+        elif "wrap" in step:
+            q = wrap(q, value(step["wrap"]), thumb_over=step.get("thumb_over"),
+                     index_ext=step.get("index_ext", False))
+        else:
+            raise ValueError(f"pose recipe step {step}: unknown kind")
+        return q
 
-    q = R.base()
-    R.finger(q, "index", u(45, 55), u(60, 75), u(30, 45))
-    for f in FINGERS[1:]:
-        R.finger(q, f, u(60, 75), u(80, 95), u(45, 60))
-    R.thumb(q, u(10, 20), u(10, 20), u(10, 20), u(10, 25), pron=5)
-    out["lateral_pinch"] = ("intermediate", ik.solve(q, 6, frac=0.5, side="radial", reg=0.05))
-    q = R.base()
-    R.finger(q, "index", u(30, 40), u(40, 55), u(20, 30))
-    R.finger(q, "middle", u(40, 50), u(50, 65), u(30, 40))
-    for f in ("ring", "little"):
-        R.finger(q, f, u(55, 70), u(70, 90), u(40, 55))
-    R.thumb(q, u(20, 30), u(15, 25), u(10, 20), u(10, 20))
-    out["lateral_tripod"] = ("intermediate", ik.solve(q, 11, frac=0.6, side="radial", reg=0.05))
-
-    # precision
-    q = R.base()
-    R.finger(q, "index", u(40, 55), u(40, 60), u(25, 40))
-    for f, (m, p) in zip(FINGERS[1:], ((45, 55), (50, 60), (55, 65))):
-        R.finger(q, f, m + u(-8, 8), p + u(-8, 8))
-    R.thumb(q, 45, 25, 20, 15)
-    out["tip_pinch"] = ("precision", ik.solve(q, 7, frac=0.9, side="pulp", thumb_frac=0.9))
-    q = R.base()
-    R.finger(q, "index", u(35, 50), u(15, 30), u(5, 15))
-    for f, (m, p) in zip(FINGERS[1:], ((30, 40), (35, 45), (40, 50))):
-        R.finger(q, f, m + u(-8, 8), p + u(-8, 8))
-    R.thumb(q, 45, 20, 10, 5)
-    out["palmar_pinch"] = ("precision", ik.solve(q, 7, frac=0.65, side="pulp", reg=0.05))
-    q = R.base()
-    R.finger(q, "index", u(30, 50), u(40, 55), u(20, 35), abd=u(-3, 2))
-    R.finger(q, "middle", u(35, 50), u(40, 55), u(20, 35), abd=u(-8, -3))
-    for f in ("ring", "little"):
-        R.finger(q, f, u(55, 70), u(70, 90))
-    R.thumb(q, 50, 20, 15, 15)
-    w = u(5, 20)
-    out["tripod"] = ("precision", ik.solve_to_point(
-        q, lambda world: _pads_point(ik, world, (7, 11), w)))
-    q = R.base()
-    R.finger(q, "index", u(30, 45), u(30, 50), u(20, 30), abd=u(0, 5))
-    R.finger(q, "middle", u(30, 45), u(30, 50), u(20, 30), abd=u(-5, 0))
-    R.finger(q, "ring", u(35, 50), u(30, 50), u(20, 30), abd=u(-10, -5))
-    R.finger(q, "little", u(55, 70), u(70, 90))
-    R.thumb(q, 50, 20, 15, 15)
-    w = u(10, 25)
-    out["quadpod"] = ("precision", ik.solve_to_point(
-        q, lambda world: _pads_point(ik, world, (7, 11, 15), w)))
-    q = R.base()
-    R.finger(q, "index", u(25, 35), u(25, 40), u(-5, 10))
-    R.finger(q, "middle", u(40, 50), u(50, 65), u(20, 35))
-    for f in ("ring", "little"):
-        R.finger(q, f, u(55, 70), u(70, 90))
-    R.thumb(q, 35, 20, 15, 10)
-    out["writing_tripod"] = ("precision", ik.solve(q, 7, frac=0.6, side="radial", reg=0.05))
-    q = R.base()
-    for f, a in zip(FINGERS, (10, 0, -8, -16)):
-        R.finger(q, f, u(20, 35), u(25, 45), u(15, 30), abd=a + u(-3, 3))
-    R.thumb(q, 55, 25, 15, 10)
-    w = u(35, 65)
-    out["precision_sphere"] = ("precision", ik.solve_to_point(
-        q, lambda world: _pads_point(ik, world, (7, 11, 15), w)))
-    q = R.base()
-    for f, a in zip(FINGERS, (14, 2, -10, -20)):
-        R.finger(q, f, u(20, 35), u(15, 30), u(10, 20), abd=a + u(-3, 3))
-    R.thumb(q, 45, 40, 5, 5)
-    w = u(50, 90)
-    out["precision_disk"] = ("precision", ik.solve_to_point(
-        q, lambda world: _pads_point(ik, world, (7, 11, 15), w)))
-    q = R.base()
-    for f in FINGERS:
-        R.finger(q, f, u(40, 60), u(0, 10), u(0, 5))
-    R.thumb(q, 45, 25, 10, 0)
-    w = u(8, 35)
-    out["parallel_extension"] = ("precision", ik.solve_to_point(
-        q, lambda world: _pads_point(ik, world, (7, 11), w)))
-    q = R.base()
-    R.finger(q, "index", u(35, 50), u(30, 45), u(15, 30))
-    R.finger(q, "middle", u(35, 50), u(30, 45), u(15, 30), abd=-3)
-    for f, (m, p) in zip(("ring", "little"), ((45, 55), (50, 60))):
-        R.finger(q, f, m, p)
-    R.thumb(q, 50, 20, 10, 5)
-    w = u(15, 60)
-    out["prismatic_2_finger"] = ("precision", ik.solve_to_point(
-        q, lambda world: _pads_point(ik, world, (7, 11), w)))
-    q = R.base()
-    for f in FINGERS:
-        R.finger(q, f, u(35, 50), u(25, 45), u(15, 30))
-    R.thumb(q, 50, 20, 10, 5)
-    w = u(15, 70)
-    out["prismatic_4_finger"] = ("precision", ik.solve_to_point(
-        q, lambda world: _pads_point(ik, world, (7, 11, 15, 19), w)))
-    q = R.base()
-    R.finger(q, "index", u(30, 45), u(35, 50), u(20, 35))
-    for f, (m, p) in zip(FINGERS[1:], ((20, 25), (25, 30), (30, 35))):
-        R.finger(q, f, m + u(-5, 5), p + u(-5, 5))
-    R.thumb(q, 50, 30, 10, 10)
-    w = u(20, 50)
-    out["ring"] = ("precision", ik.solve_to_point(
-        q, lambda world: _pads_point(ik, world, (7,), w)))
+    out = {}
+    for recipe in load_recipes() if recipes is None else recipes:
+        q = R.base()
+        for step in recipe["steps"]:
+            q = apply(q, step)
+        out[recipe["name"]] = (recipe["kind"], q)
     return out
 
 
@@ -678,90 +286,6 @@ def add_noise(jm, q, rng, scale=1.0):
     return q
 
 
-# --------------------------------------------------------------------------- plausibility
-#: Bones tested for interpenetration: the digits' phalanges, and the palm (metacarpals).
-PHALANGES = (2, 3) + tuple(b for k in range(4) for b in (5 + 4 * k, 6 + 4 * k, 7 + 4 * k))
-DIGIT_OF_BONE = {1: 0, 2: 0, 3: 0, **{b: 1 + (b - 4) // 4 for b in range(4, 20)}}
-
-
-def capsule_pairs():
-    """(P, 2) bone pairs whose capsules must not interpenetrate: phalanges of different digits,
-    and distal/middle phalanges (and the thumb's) against the finger metacarpals (the palm)."""
-    pairs = []
-    for i, a in enumerate(PHALANGES):
-        for b in PHALANGES[i + 1:]:
-            if DIGIT_OF_BONE[a] != DIGIT_OF_BONE[b]:
-                pairs.append((a, b))
-    tips = (3,) + tuple(b for k in range(4) for b in (6 + 4 * k, 7 + 4 * k))
-    for a in tips:
-        for m in (4, 8, 12, 16):
-            pairs.append((a, m))
-    return np.array(pairs)
-
-
-def segment_distance(p1, q1, p2, q2):
-    """Closest distance between segments [p1, q1] and [p2, q2]; arrays (..., 3) -> (...)."""
-    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a = np.sum(d1 * d1, -1)
-    e = np.sum(d2 * d2, -1)
-    f = np.sum(d2 * r, -1)
-    c = np.sum(d1 * r, -1)
-    b = np.sum(d1 * d2, -1)
-    denom = np.maximum(a * e - b * b, 1e-12)
-    s = np.clip((b * f - c * e) / denom, 0, 1)
-    t = (b * s + f) / np.maximum(e, 1e-12)
-    t_c = np.clip(t, 0, 1)
-    s = np.where(t != t_c, np.clip((b * t_c - c) / np.maximum(a, 1e-12), 0, 1), s)
-    t = t_c
-    diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t[..., None])
-    return np.linalg.norm(diff, axis=-1)
-
-
-def interpenetration(jm, radii, q, shrink=0.6, batch=256):
-    """Which poses have two non-adjacent bone capsules interpenetrating.
-
-    radii (20,) mm (soft-tissue radius about each bone axis); a pair collides when its axis
-    distance is below shrink × (r_a + r_b) (shrink < 1 allows the soft tissue to compress, so
-    touching fingers are not collisions). q (N, N_DOF). Returns (N,) bool and (P,) per-pair
-    collision counts.
-    """
-    pairs = capsule_pairs()
-    radii = np.asarray(radii)
-    limit = shrink * (radii[pairs[:, 0]] + radii[pairs[:, 1]])
-    heads, tails = np.asarray(BONE_HEAD_JOINT), np.asarray(BONE_TAIL_JOINT)
-    hit = np.zeros(len(q), dtype=bool)
-    per_pair = np.zeros(len(pairs), dtype=np.int64)
-    for s in range(0, len(q), batch):
-        world = jm.posed(q[s: s + batch])
-        jp = world[:, :, :3, 3]
-        p1, q1 = jp[:, heads[pairs[:, 0]]], jp[:, tails[pairs[:, 0]]]
-        p2, q2 = jp[:, heads[pairs[:, 1]]], jp[:, tails[pairs[:, 1]]]
-        dist = segment_distance(p1, q1, p2, q2)
-        coll = dist < limit
-        hit[s: s + batch] = coll.any(axis=1)
-        per_pair += coll.sum(axis=0)
-    return hit, per_pair
-
-
-def soft_radii(joints, skin_v, skin_w, surface=None):
-    """Median distance of each bone's skin (by its main skinning joint) from the bone axis
-    segment: (20,) mm. Bones with no skin of their own get their neighbours' median."""
-    skin_v = np.asarray(skin_v)
-    if surface is not None:
-        skin_v, skin_w = skin_v[surface], skin_w[surface]
-    main = np.argmax(skin_w, axis=1)
-    radii = np.full(20, np.nan)
-    for b in range(20):
-        h, t = BONE_HEAD_JOINT[b], BONE_TAIL_JOINT[b]
-        sel = main == h
-        if sel.sum() < 3:
-            continue
-        p, q = joints[h], joints[t]
-        d = q - p
-        s = np.clip((skin_v[sel] - p) @ d / (d @ d), 0, 1)
-        radii[b] = np.median(np.linalg.norm(skin_v[sel] - (p + s[:, None] * d), axis=1))
-    fill = np.nanmedian(radii) if np.isfinite(radii).any() else 8.0
-    return np.where(np.isfinite(radii), radii, fill)
 
 
 # --------------------------------------------------------------------------- the space
@@ -838,7 +362,8 @@ def build_pose_space(joints, radii=None, seed=0, n_target=N_POSES_TARGET, n_chec
     joints (25, 3) the model's rest joints; radii (20,) soft-tissue radii (mm) for the thumb IK
     and the capsule test (default 8 mm).
     Returns dict: pose_basis (K, 57) unit rows (K >= 30: the components with variance),
-    pose_mean (57,), pose_pm_mean (K,) zeros, pose_pm_std (K,), pose_presets {name: (20, 3)}, joint_model, corpus_q, report.
+    pose_mean (57,), pose_pm_mean (K,) zeros, pose_pm_std (K,), pose_presets {name: (20, 3)},
+    joint_model, corpus_q, report.
     """
     jm = JointModel(joints)
     radii = np.full(20, 8.0) if radii is None else np.asarray(radii, dtype=np.float64)

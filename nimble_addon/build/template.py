@@ -1,6 +1,6 @@
 """The anatomical template of the packaged NIMBLE model: skin, 20 bones, 7 muscle groups,
-rest joints, joint regressor and skinning weights (issue 3, items 1-4 and the geometric part
-of item 7). See docs/MODEL.md, section "Template".
+rest joints, joint regressor and skinning weights, and the
+geometric checks of the anatomy. See docs/MODEL.md, section "Template".
 
     >>> from nimble_addon.build.template import load_or_build_template, template_report
     >>> tpl = load_or_build_template()        # cached in nimble_addon/data/build_cache/
@@ -46,14 +46,21 @@ def build_template(seed=0, cache_dir=DEFAULT_CACHE_DIR, verbose=False):
     from .template_parts import rig, skin
 
     t0 = time.time()
-    log = (lambda *a: print(f"[template {time.time() - t0:6.1f}s]", *a, flush=True)) if verbose else (lambda *a: None)
-    sk = skin.build_skin(cache_dir, TARGET_LENGTH, TARGET_BREADTH, edge=3.0, tet_quality=(2.0, 10.0),
-                         seed=seed)
+    log = (
+        (lambda *a: print(f"[template {time.time() - t0:6.1f}s]", *a, flush=True))
+        if verbose
+        else (lambda *a: None)
+    )
+    sk = skin.build_skin(
+        cache_dir, TARGET_LENGTH, TARGET_BREADTH, edge=3.0, tet_quality=(2.0, 10.0), seed=seed
+    )
     n_surf = sk["n_surface"]
     SV, SF = sk["V"][:n_surf], sk["F"]
     log("skin", sk["V"].shape, SF.shape, sk["T"].shape)
 
-    joints, dors = jm.refine_joints(SV, SF, sk["src_joints"], sk["src_joint_rot"], bm.head_height_fn())
+    joints, dors = jm.refine_joints(
+        SV, SF, sk["src_joints"], sk["src_joint_rot"], bm.head_height_fn()
+    )
     bone_meshes, masks, frames = bm.build_bones(joints, dors, SV, SF)
     log("bones", sum(len(m[0]) for m in bone_meshes))
 
@@ -110,7 +117,10 @@ def load_or_build_template(seed=0, cache_dir=DEFAULT_CACHE_DIR, rebuild=False, v
     if path.exists() and not rebuild:
         with np.load(path, allow_pickle=False) as z:
             tpl = {k: z[k] for k in z.files}
-        if int(tpl.get("template_version", -1)) == TEMPLATE_VERSION and int(tpl.get("seed", seed)) == seed:
+        if (
+            int(tpl.get("template_version", -1)) == TEMPLATE_VERSION
+            and int(tpl.get("seed", seed)) == seed
+        ):
             for k in ("bone_v_sep", "skin_v_sep"):
                 tpl[k] = int(tpl[k])
             return tpl
@@ -191,7 +201,10 @@ def soft_tissue_thickness(tpl):
     rows = {"knuckle_dorsal": [], "pip_dorsal": [], "metacarpal_dorsal": [], "palm_palmar": [],
             "finger_pad_palmar": [], "fingertip_pulp": []}
     for f in (5, 10, 15, 20):
-        met, pro, dis = (BONE_NAMES.index(n) for n in (f"met{f // 5 + 1}", f"pro{f // 5 + 1}", f"dis{f // 5 + 1}"))
+        met, pro, dis = (
+            BONE_NAMES.index(n)
+            for n in (f"met{f // 5 + 1}", f"pro{f // 5 + 1}", f"dis{f // 5 + 1}")
+        )
         rows["knuckle_dorsal"].append(tissue(J[f + 1], up, met))
         rows["pip_dorsal"].append(tissue(J[f + 2], up, pro))
         mid = 0.5 * (J[f] + J[f + 1])
@@ -215,10 +228,18 @@ def template_report(tpl):
     bp, mg = tpl["bone_part"], tpl["muscle_group"]
     rep["counts"] = {
         "bone": {"parts": int(bp.max() + 1), "vertices": len(bone_v), "faces": len(tpl["bone_f"])},
-        "muscle": {"groups": int(mg.max() + 1), "vertices": len(mus_v), "faces": len(tpl["muscle_f"]),
-                   "tets": len(tpl["muscle_tets"])},
-        "skin": {"vertices": len(skin_v), "surface_vertices": int(tpl["skin_v_surface_mask"].sum()),
-                 "faces": len(tpl["skin_f"]), "tets": len(tpl["skin_tets"])},
+        "muscle": {
+            "groups": int(mg.max() + 1),
+            "vertices": len(mus_v),
+            "faces": len(tpl["muscle_f"]),
+            "tets": len(tpl["muscle_tets"]),
+        },
+        "skin": {
+            "vertices": len(skin_v),
+            "surface_vertices": int(tpl["skin_v_surface_mask"].sum()),
+            "faces": len(tpl["skin_f"]),
+            "tets": len(tpl["skin_tets"]),
+        },
         "all_vertices": len(tpl["vert"]),
     }
     parts = {}
@@ -245,17 +266,23 @@ def template_report(tpl):
         }
     rep["muscles"] = groups
     closed, oriented = geom.edge_manifold_report(tpl["skin_f"])
-    rep["skin"] = {"closed": closed, "oriented": oriented,
-                   "volume_mm3": round(geom.signed_volume(skin_v, tpl["skin_f"]), 1),
-                   "tet_volume_mm3": round(float(geom.tet_volumes(skin_v, tpl["skin_tets"]).sum()), 1),
-                   "uv_coords": len(tpl["skin_uv"])}
+    rep["skin"] = {
+        "closed": closed,
+        "oriented": oriented,
+        "volume_mm3": round(geom.signed_volume(skin_v, tpl["skin_f"]), 1),
+        "tet_volume_mm3": round(float(geom.tet_volumes(skin_v, tpl["skin_tets"]).sum()), 1),
+        "uv_coords": len(tpl["skin_uv"]),
+    }
     for name, V, T in (("muscle", mus_v, tpl["muscle_tets"]), ("skin", skin_v, tpl["skin_tets"])):
         vol = geom.tet_volumes(V, T)
         da = geom.tet_dihedral_angles(V, T)
-        rep[f"{name}_tets"] = {"count": len(T), "inverted": int((vol <= 0).sum()),
-                               "min_dihedral_deg": round(float(da.min()), 2),
-                               "max_dihedral_deg": round(float(da.max()), 2),
-                               "pct_min_dihedral_below_10deg": round(float((da.min(1) < 10).mean() * 100), 2)}
+        rep[f"{name}_tets"] = {
+            "count": len(T),
+            "inverted": int((vol <= 0).sum()),
+            "min_dihedral_deg": round(float(da.min()), 2),
+            "max_dihedral_deg": round(float(da.max()), 2),
+            "pct_min_dihedral_below_10deg": round(float((da.min(1) < 10).mean() * 100), 2),
+        }
     sv = skin_v[tpl["skin_v_surface_mask"]]
     SF = tpl["skin_f"]
     rep["inside_skin"] = {
@@ -283,20 +310,30 @@ def template_report(tpl):
     try:
         bones = [geom.to_manifold(bone_v, tpl["bone_f"][bf_part == b]) for b in range(20)]
         groups = [geom.to_manifold(mus_v, tpl["muscle_f"][mf_group == g]) for g in range(7)]
-        name = lambda keys, i, j: f"{keys[0][i]}/{keys[1][j]}"
+        def name(keys, i, j):
+            return f"{keys[0][i]}/{keys[1][j]}"
+
         rep["intersection_volume_mm3"] = {
-            "bone_bone": {name((BONE_NAMES, BONE_NAMES), i, j): round(v, 4)
-                          for (i, j), v in geom.pairwise_intersection_volumes(bones).items()},
-            "muscle_muscle": {name((MUSCLE_GROUP_NAMES, MUSCLE_GROUP_NAMES), i, j): round(v, 4)
-                              for (i, j), v in geom.pairwise_intersection_volumes(groups).items()},
-            "muscle_bone": {name((MUSCLE_GROUP_NAMES, BONE_NAMES), i, j): round(v, 4)
-                            for (i, j), v in geom.pairwise_intersection_volumes(groups, bones).items()},
+            "bone_bone": {
+                name((BONE_NAMES, BONE_NAMES), i, j): round(v, 4)
+                for (i, j), v in geom.pairwise_intersection_volumes(bones).items()
+            },
+            "muscle_muscle": {
+                name((MUSCLE_GROUP_NAMES, MUSCLE_GROUP_NAMES), i, j): round(v, 4)
+                for (i, j), v in geom.pairwise_intersection_volumes(groups).items()
+            },
+            "muscle_bone": {
+                name((MUSCLE_GROUP_NAMES, BONE_NAMES), i, j): round(v, 4)
+                for (i, j), v in geom.pairwise_intersection_volumes(groups, bones).items()
+            },
         }
     except ImportError:
         rep["intersection_volume_mm3"] = None
     # tissue thickness (skin to bone), min per bone
     d = np.sqrt(geom.closest_points(bone_v, sv, SF)[0])
-    rep["min_bone_to_skin_mm"] = {BONE_NAMES[b]: round(float(d[bp == b].min()), 2) for b in range(20)}
+    rep["min_bone_to_skin_mm"] = {
+        BONE_NAMES[b]: round(float(d[bp == b].min()), 2) for b in range(20)
+    }
     dm = np.sqrt(geom.closest_points(mus_v, sv, SF)[0])
     rep["min_muscle_to_skin_mm"] = round(float(dm.min()), 2)
     rep["soft_tissue_mm"] = soft_tissue_thickness(tpl)
@@ -305,11 +342,16 @@ def template_report(tpl):
     jr = tpl["jreg_bone"] @ bone_v
     rep["jreg_max_error_mm"] = float(np.abs(jr - tpl["joints"]).max())
     sw = tpl["all_sw"]
-    rep["weights"] = {"min": float(sw.min()), "max_row_sum_error": float(np.abs(sw.sum(1) - 1).max()),
-                      "max_influences": int((sw > 0).sum(1).max())}
+    rep["weights"] = {
+        "min": float(sw.min()),
+        "max_row_sum_error": float(np.abs(sw.sum(1) - 1).max()),
+        "max_influences": int((sw > 0).sum(1).max()),
+    }
     rep["attachments"] = int(len(tpl["attach_vertex"]))
     rep["joint_segment_lengths_mm"] = {
-        f"{JOINT_PARENTS[j]}-{j}": round(float(np.linalg.norm(tpl["joints"][j] - tpl["joints"][JOINT_PARENTS[j]])), 1)
+        f"{JOINT_PARENTS[j]}-{j}": round(
+            float(np.linalg.norm(tpl["joints"][j] - tpl["joints"][JOINT_PARENTS[j]])), 1
+        )
         for j in range(1, 25)
     }
     if "build_seconds" in tpl:
@@ -321,7 +363,9 @@ def main(argv=None):
     import argparse
     import json
 
-    p = argparse.ArgumentParser(description="Build (or load) the cached NIMBLE template and print its report.")
+    p = argparse.ArgumentParser(
+        description="Build (or load) the cached NIMBLE template and print its report."
+    )
     p.add_argument("--rebuild", action="store_true")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)

@@ -12,6 +12,8 @@ import numpy as np
 
 _ARRAY_FIELDS = ("bone_part", "muscle_group", "muscle_tets", "skin_tets", "skin_uv", "skin_uv_f",
                  "skin_v_gd")
+#: Longest metadata JSON string accepted (characters).
+META_JSON_LIMIT = 1_000_000
 _INT_FIELDS = {"bone_part", "muscle_group", "muscle_tets", "skin_tets", "skin_uv_f"}
 
 
@@ -53,10 +55,26 @@ def meta_fields(arrays, where):
     """npz arrays (a mapping) -> NimbleModel keyword arguments for the metadata."""
     if "meta_json" not in arrays:
         raise ValueError(f"{where}: no 'meta_json' entry")
+    text = arrays["meta_json"]
+    if text.shape != () or text.dtype.kind != "U":
+        raise ValueError(f"{where}: 'meta_json' is not one string")
+    text = str(text[()])
+    if len(text) > META_JSON_LIMIT:
+        raise ValueError(f"{where}: 'meta_json' is longer than {META_JSON_LIMIT} characters")
     try:
-        doc = json.loads(str(arrays["meta_json"][()]))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{where}: 'meta_json' is not valid JSON ({exc})") from None
+        doc = json.loads(text)
+    except (ValueError, RecursionError) as exc:  # bad JSON, too deep, a huge integer
+        raise ValueError(f"{where}: 'meta_json' is not valid JSON "
+                         f"({type(exc).__name__}: {str(exc)[:120]})") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{where}: 'meta_json' must be a JSON object, got {type(doc).__name__}")
+    for key in ("joint_names", "bone_names", "muscle_group_names", "pose_presets",
+                "shape_semantic_names"):
+        value = doc.get(key, [])
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise ValueError(f"{where}: 'meta_json' {key} must be a list of strings")
+    if not isinstance(doc.get("info", {}), dict):
+        raise ValueError(f"{where}: 'meta_json' info must be an object")
     fields = {
         "joint_names": tuple(doc.get("joint_names", ())),
         "bone_names": tuple(doc.get("bone_names", ())),

@@ -1,4 +1,4 @@
-"""The appearance model (issue 5): PCA diffuse, normal and specular maps built from a spectral
+"""The appearance model: PCA diffuse, normal and specular maps built from a spectral
 skin model and the hand's anatomy. See ``docs/APPEARANCE.md``.
 
     from nimble_addon.build.appearance import build_appearance

@@ -1,5 +1,5 @@
 """Anatomical regions of the skin in UV space, classified from the rasterized 3D geometry and
-the 25 joints (NIMBLE order, see ``shared/DESIGN.md``).
+the 25 joints (NIMBLE order, see ``docs/NIMBLE.md``).
 
 Every texel gets: its nearest bone segment (20 bones; distal segments run to the skin tip), the
 position along it, a *palmar* weight (1 on the palm side, 0 on the dorsum) from the texel normal
@@ -41,7 +41,7 @@ class HandFrame:
     length: wrist-to-middle-MCP distance (mm)."""
 
     origin: np.ndarray
-    l: np.ndarray
+    lateral: np.ndarray
     f: np.ndarray
     n: np.ndarray
     length: float
@@ -57,7 +57,7 @@ class HandFrame:
 
     def coords(self, p):
         """p (..., 3) mm -> (..., 3) (x, y, z) along (l, f, n), in palm lengths."""
-        return (p - self.origin) @ np.stack([self.l, self.f, self.n], 1) / self.length
+        return (p - self.origin) @ np.stack([self.lateral, self.f, self.n], 1) / self.length
 
 
 @dataclass
@@ -100,7 +100,9 @@ def segments(joints, skin_verts):
         d = skin_verts - head[b]
         t = d @ axis[b]
         r = np.linalg.norm(d - t[:, None] * axis[b], axis=1)
-        near = (r < 0.9 * length[b] + 6.0) & (t > 0)
+        # within a fingertip's radius of the axis: wider would reach the neighbouring finger
+        # (the little finger's tip would land on the ring finger's, 34 mm out)
+        near = (r < 9.0) & (t > 0)
         if near.any():
             length[b] = max(length[b], float(t[near].max()))
     return head, axis, length
@@ -144,7 +146,9 @@ def classify(raster, mesh, chunk=1 << 18):
     dorsal_dir /= np.linalg.norm(dorsal_dir, axis=1, keepdims=True)
     side_cos = (radial * dorsal_dir).sum(1)
     lateral = (radial * np.cross(ax, dorsal_dir)).sum(1)
-    texel_mm = np.sqrt(np.linalg.norm(raster.pu, axis=-1) / w_ * np.linalg.norm(raster.pv, axis=-1) / h)
+    texel_mm = np.sqrt(
+        np.linalg.norm(raster.pu, axis=-1) / w_ * np.linalg.norm(raster.pv, axis=-1) / h
+    )
     return Anatomy(
         bone=bone.reshape(h, w_), t=tt.reshape(h, w_), u=(tt / length[bone]).reshape(h, w_),
         axis=ax.reshape(h, w_, 3), palmar=palmar.reshape(h, w_), side_cos=side_cos.reshape(h, w_),
@@ -158,17 +162,31 @@ def in_bones(an, bones):
 
 
 def region_masks(an):
-    """Soft region weights (H, W) in [0, 1]: palm, dorsum, pad, fingertip, nail, knuckle,
-    knuckle_kind (0 MCP, 1 PIP, 2 DIP strengths stacked (3, H, W))."""
+    """Soft region weights (H, W) in [0, 1]: palm, dorsum, pad, fingertip, nail (the whole
+    plate), lunula and free_edge (parts of the plate), nail_fold (the skin folds around it);
+    knuckle (3, H, W): MCP, PIP, DIP strengths."""
     palmar = an.palmar
     distal = in_bones(an, DISTAL_BONES).astype(np.float64)
     u = an.u
     fingertip = distal * smoothstep(0.35, 0.75, u)
     pad = palmar * distal * smoothstep(0.15, 0.45, u)
-    # nail bed: distal segment, dorsal, within about +-50 degrees, from ~45 % to ~92 % of the
-    # segment (which runs to the skin tip)
-    nail = (distal * smoothstep(0.38, 0.48, u) * (1 - smoothstep(0.91, 0.97, u))
-            * smoothstep(0.38, 0.58, an.side_cos) * (1 - palmar))
+    # nail plate: distal segment, dorsal, within about +-60 degrees, from ~46 % to ~94 % of the
+    # segment (which runs to the skin tip). Its borders are sharp (~0.3 mm): a nail reads as a
+    # nail through its outline, the fold's shadow and the free edge.
+    tm = float(np.median(an.texel_mm))
+    du = 0.3 / max(float(np.median(an.seg_len[list(DISTAL_BONES)])), 1.0)  # 0.3 mm along u
+    nail = (distal * smoothstep(0.46 - du, 0.46 + du, u) * (1 - smoothstep(0.94 - du, 0.94 + du, u))
+            * smoothstep(0.42, 0.50, an.side_cos) * (1 - palmar))
+    # lunula: the whitish crescent at the base, larger at the midline
+    crescent = u - 0.05 * np.clip(1 - an.side_cos, 0, 1) / 0.5
+    lunula = nail * (1 - smoothstep(0.53 - du, 0.53 + du, crescent))
+    # free edge: the opaque distal rim of the plate past the hyponychium
+    free_edge = nail * smoothstep(0.87 - du, 0.87 + du, u)
+    # nail folds (eponychium / cuticle and the lateral folds): a ~1.2 mm band around the plate
+    from scipy import ndimage
+
+    ring = ndimage.gaussian_filter(nail, 0.7 / tm, truncate=3.0)
+    fold = np.clip(2.5 * ring * (1 - nail), 0, 1) * distal * (1 - palmar) * (u < 0.9)
     knuckle = np.zeros((3,) + an.bone.shape)
     for j, kind in FINGER_JOINTS:
         s = _joint_axial(an, j)
@@ -177,13 +195,18 @@ def region_masks(an):
         s_mm, near = s
         sigma = (6.0, 4.0, 3.2)[kind]
         knuckle[kind] = np.maximum(
-            knuckle[kind], near * np.exp(-0.5 * (s_mm / sigma) ** 2) * smoothstep(0.3, 0.85, an.side_cos))
+            knuckle[kind],
+            near * np.exp(-0.5 * (s_mm / sigma) ** 2) * smoothstep(0.3, 0.85, an.side_cos),
+        )
     return {
         "palm": palmar,
         "dorsum": 1 - palmar,
         "pad": pad,
         "fingertip": fingertip,
         "nail": nail,
+        "lunula": lunula,
+        "free_edge": free_edge,
+        "nail_fold": fold,
         "knuckle": knuckle,
     }
 

@@ -4,7 +4,6 @@ from pathlib import Path
 
 import numpy as np
 
-from . import spectral as sp
 
 
 def _to_u8(img):
@@ -91,4 +90,6 @@ def write_all(textures, report, people, cdir, mask, out_dir):
     population_sheet(cdir, people, files["population"])
     maps_figure(textures, files["mean_maps"])
     root = Path(__file__).resolve().parents[3]
-    return {k: str(v.relative_to(root)) if v.is_relative_to(root) else str(v) for k, v in files.items()}
+    return {
+        k: str(v.relative_to(root)) if v.is_relative_to(root) else str(v) for k, v in files.items()
+    }

@@ -37,7 +37,9 @@ class SkinMesh:
         self.uv_f = np.asarray(self.uv_f, dtype=np.int64)
         self.joints = np.asarray(self.joints, dtype=np.float64)
         if self.faces.shape != self.uv_f.shape or self.faces.shape[1:] != (3,):
-            raise ValueError(f"faces {self.faces.shape} and uv_f {self.uv_f.shape} must both be (F, 3)")
+            raise ValueError(
+                f"faces {self.faces.shape} and uv_f {self.uv_f.shape} must both be (F, 3)"
+            )
         if self.joints.shape != (25, 3):
             raise ValueError(f"joints: expected (25, 3), got {self.joints.shape}")
 
@@ -127,16 +129,37 @@ def from_glb(path=None, weld_tol_mm=1e-3):
     return SkinMesh(verts=verts, faces=faces, uv=uv, uv_f=idx, joints=joints, source="webxr-glb")
 
 
+def from_packaged(path=None):
+    """The skin of a packaged model at rest -> SkinMesh (its UV layout is the one the packaged
+    texture maps are laid out in; joints from the bone joint regressor)."""
+    from ...formats.packaged import load_packaged
+    from ...loading import PACKAGED_MODEL_PATH
+
+    model = load_packaged(path or PACKAGED_MODEL_PATH)
+    if model.skin_uv is None:
+        raise ValueError(f"{path or PACKAGED_MODEL_PATH}: the packaged model has no skin UVs")
+    from ...forward import regress_joints
+
+    sl = model.tissue_slices
+    joints = regress_joints(model.jreg_bone, model.vert[None, sl["bone"]])[0]
+    return SkinMesh(verts=model.vert[sl["skin"]], faces=model.skin_f, uv=model.skin_uv,
+                    uv_f=model.skin_uv_f, joints=joints, source="packaged")
+
+
 def template_cache_path():
     return CACHE / "template.npz"
 
 
 def load_skin_mesh(template=None, prefer_template=True):
     """A SkinMesh from ``template`` (dict) if given; else the cached template if present
-    (``build_cache/template.npz``); else the glb."""
+    (``build_cache/template.npz``); else the packaged model's skin (same mesh and UV layout
+    as the template it was assembled from); else the glb."""
     if template is not None:
         return from_template(template)
     if prefer_template and template_cache_path().is_file():
         with np.load(template_cache_path(), allow_pickle=False) as z:
             return from_template({k: z[k] for k in z.files})
-    return from_glb()
+    try:
+        return from_packaged()
+    except (FileNotFoundError, ValueError):
+        return from_glb()

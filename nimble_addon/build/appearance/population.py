@@ -20,12 +20,16 @@ from scipy import ndimage
 
 from . import relief as rf
 from . import spectral as sp
-from .anatomy import smoothstep
 
-FITZPATRICK_MELANIN = ((0.012, 0.025), (0.025, 0.05), (0.05, 0.10), (0.10, 0.18),
-                       (0.18, 0.30), (0.30, 0.50))
-EUMELANIN_RATIO = ((0.45, 0.6), (0.55, 0.7), (0.65, 0.8), (0.75, 0.88), (0.85, 0.95),
-                   (0.88, 0.97))
+#: Dorsal melanin and eumelanin share per type, chosen so that the model's dorsal colour falls
+#: in the measured CIELAB range of each ITA° class (Del Bino et al. 2006; Chardon et al. 1991):
+#: L* from ~74 (type I) down to ~33 (type VI) with a* 8-12 and b* 13-20. The share is a fitting
+#: parameter of this two-layer model (with the published absorption spectra alone, dark skin
+#: would come out grey, a* < 6), not a measured pheomelanin content.
+FITZPATRICK_MELANIN = ((0.018, 0.03), (0.03, 0.05), (0.05, 0.085), (0.085, 0.14),
+                       (0.14, 0.22), (0.22, 0.34))
+EUMELANIN_RATIO = ((0.45, 0.6), (0.5, 0.65), (0.55, 0.7), (0.6, 0.72), (0.55, 0.68),
+                   (0.45, 0.6))
 PALM_RATIO = ((0.6, 0.8), (0.55, 0.7), (0.4, 0.55), (0.3, 0.4), (0.18, 0.28), (0.14, 0.22))
 
 
@@ -37,17 +41,23 @@ def _individual(rng, ftype, sex, age):
     male = sex == "M"
     mel = lu(*FITZPATRICK_MELANIN[k]) * (1.08 if male else 1.0)
     return {
-        "fitzpatrick": ftype, "sex": sex, "age": float(age), "age01": float(a01),
+        "fitzpatrick": ftype,
+        "sex": sex,
+        "age": float(age),
+        "age01": float(a01),
         "melanin": mel,
         "eumelanin_ratio": un(*EUMELANIN_RATIO[k]),
         "palm_ratio": un(*PALM_RATIO[k]),
-        "knuckle_ratio": 1.04 + 0.08 * k + un(-0.02, 0.08),
-        "crease_melanin": 0.4 * max(k - 1, 0) / 4 + un(0, 0.05),
-        "blood": lu(0.012, 0.03) * (1.1 if male else 0.95) * (1 - 0.2 * a01),
+        "knuckle_ratio": 1.04 + 0.045 * k + un(-0.02, 0.06),
+        "crease_melanin": 0.25 * max(k - 1, 0) / 4 + un(0, 0.04),
+        "blood": lu(0.025, 0.05) * (1.1 if male else 0.95) * (1 - 0.2 * a01),
         "oxygenation": un(0.65, 0.85),
         "epi_mm": 0.095 - 0.025 * a01 + un(-0.008, 0.008),
         "carotene": un(2.0, 8.0),
-        "vein": float(np.clip(un(0.3, 1.0) * (0.55 + 0.9 * a01) * (1.15 if male else 0.85), 0, 1.3)),
+        "dorsal_carotene": un(1.0, 3.0),
+        "vein": float(
+            np.clip(un(0.3, 1.0) * (0.55 + 0.9 * a01) * (1.15 if male else 0.85), 0, 1.3)
+        ),
         "freckles": un(0.3, 1.0) if k <= 1 else (un(0.0, 0.3) if k == 2 else 0.0),
         "freckle_mix": rng.dirichlet(np.ones(3)).tolist(),
         "age_spots": float(np.clip((age - 50) / 30, 0, 1)) * un(0.5, 1.0) if k <= 2 else 0.0,
@@ -59,7 +69,7 @@ def _individual(rng, ftype, sex, age):
         "palm_oil": un(0.3, 0.9),
         "tip_oil": un(0.2, 0.8),
         "knuckle_dry": un(0.25, 0.6) * (0.8 + 0.4 * a01),
-        "nail_gloss": un(0.55, 0.85),
+        "nail_gloss": un(0.85, 1.0),
         "dorsal_dry": un(0.0, 0.3),
         "oil_pattern": [un(-0.25, 0.25), un(-0.25, 0.25), un(-0.25, 0.25)],
     }
@@ -112,12 +122,13 @@ def colour_lut(ind, kind):
     m, b, s = np.meshgrid(LUT_MEL, LUT_BLOOD, LUT_SO2, indexing="ij")
     base = dict(melanin=m, blood=b, oxygenation=s, eumelanin_ratio=ind["eumelanin_ratio"])
     if kind == "dorsal":
-        p = sp.SkinParams(epi_mm=ind["epi_mm"], epi_scatter=1.5, **base)
+        p = sp.SkinParams(epi_mm=ind["epi_mm"], epi_scatter=1.5, carotene=ind["dorsal_carotene"],
+                          **base)
     elif kind == "palmar":
-        p = sp.SkinParams(epi_mm=0.22, epi_scatter=1.3, carotene=ind["carotene"], **base)
+        p = sp.SkinParams(epi_mm=0.22, epi_scatter=0.8, carotene=ind["carotene"], **base)
     elif kind == "vein":  # dorsal skin over a vein ~0.7 mm deep
         p = sp.SkinParams(epi_mm=ind["epi_mm"], epi_scatter=1.5, vein_mm=0.7 - 0.25 * ind["age01"],
-                          **base)
+                          carotene=ind["dorsal_carotene"], **base)
     else:  # nail plate over the nail bed: thick, weakly scattering keratin, little melanin
         p = sp.SkinParams(epi_mm=0.5, epi_scatter=0.35, carotene=1.0, dermis_scatter=0.8, **base)
     return sp.skin_rgb(p)
@@ -133,6 +144,11 @@ def _lut_lookup(lut, mel, blood, so2):
 
 
 # ---------------------------------------------------------------------------- maps
+#: Linear sRGB albedo of the lunula and of the nail's free edge (sRGB ~ (0.78, 0.71, 0.69) and
+#: (0.87, 0.83, 0.76)).
+LUNULA_RGB = np.array([0.57, 0.46, 0.43])
+FREE_EDGE_RGB = np.array([0.73, 0.65, 0.54])
+
 def _spots(shape, texel_mm, mask, rng, density_per_mm2, radius_mm):
     """Blob layout: Gaussian spots of the given mm radius on mask texels, peak ~1."""
     tm = float(np.median(texel_mm[mask]))
@@ -197,11 +213,15 @@ def build_context(raster, an, regions, seed=0):
         "mottle1": rf.sine_noise(an._pos, 9.0, seed=31),
         "mottle2": rf.sine_noise(an._pos, 14.0, seed=32),
         "vein": vein_layer(an, mask),
-        "freckles": [_spots(mask.shape, an.texel_mm, mask & dors, rng, 0.02, 0.45) for _ in range(3)],
-        "age_spots": [_spots(mask.shape, an.texel_mm, mask & dors, rng, 0.0015, 1.6) for _ in range(2)],
+        "freckles": [
+            _spots(mask.shape, an.texel_mm, mask & dors, rng, 0.02, 0.45) for _ in range(3)
+        ],
+        "age_spots": [
+            _spots(mask.shape, an.texel_mm, mask & dors, rng, 0.0015, 1.6) for _ in range(2)
+        ],
         "crease": np.clip(-sum(layers[k] for k in rf.CREASE_LAYERS) / 0.22, 0, 1),
         "oil": [rf.sine_noise(an._pos, 30.0, n_terms=8, seed=50 + i) for i in range(3)],
-        "pores": np.clip(-layers["pores"] / 0.02, 0, 1),
+        "pores": np.clip(-layers["pores"] / 0.028, 0, 1),
     }
     fields = {k: ([raster.dilate(x).astype(np.float32) for x in v] if isinstance(v, list)
                   else raster.dilate(v).astype(np.float32)) for k, v in fields.items()}
@@ -217,13 +237,18 @@ def hand_maps(ctx, ind):
     kn = np.clip(reg["knuckle"][0] * 0.5 + reg["knuckle"][1] + reg["knuckle"][2] * 0.7, 0, 1)
     freck = sum(w * f for w, f in zip(ind["freckle_mix"], fl["freckles"]))
     spots = sum(w * f for w, f in zip(ind["age_spot_mix"], fl["age_spots"]))
+    fold = reg["nail_fold"]
+    # a crease is a fold of the same skin: at most ~+30 % melanin (pigmented palmar creases of
+    # dark skin), never a drawn line
     log_m = (np.log(ind["melanin"]) + palm * np.log(ind["palm_ratio"])
              + kn * np.log(ind["knuckle_ratio"]) + ind["mottle"] * fl["mottle1"]
              + ind["freckles"] * freck * np.log(3.0) + ind["age_spots"] * spots * np.log(2.6)
-             + fl["crease"] * palm * np.log(1 + ind["crease_melanin"] * 4)
-             + nail * np.log(0.12))
-    log_b = (np.log(ind["blood"]) + r["pad"] * np.log(1.7) + palm * np.log(1.25)
-             + nail * np.log(3.0) + kn * np.log(1.25)
+             + fl["crease"] * palm * np.log(1 + ind["crease_melanin"])
+             + fold * np.log(1.15) + nail * np.log(0.12))
+    # redness: knuckles, fingertips, palm, the nail folds
+    log_b = (np.log(ind["blood"]) + r["pad"] * np.log(1.7) + palm * np.log(1.8)
+             + r["fingertip"] * (1 - nail) * np.log(1.35) + fold * np.log(1.5)
+             + nail * np.log(3.0) + kn * np.log(1.6)
              + 0.1 * fl["mottle2"] + ind["redness"] * palm)
     so2 = np.clip(ind["oxygenation"] + 0.08 * r["pad"] + 0.05 * nail, 0.15, 0.95)
     m, b, s = np.exp(log_m[mask]), np.exp(log_b[mask]), so2[mask]
@@ -234,7 +259,12 @@ def hand_maps(ctx, ind):
            + w_vein * _lut_lookup(colour_lut(ind, "vein"), m, b, s)
            + w_palm * _lut_lookup(colour_lut(ind, "palmar"), m, b, s)
            + w_nail * _lut_lookup(colour_lut(ind, "nail"), m, b, s))
-    rgb *= (1 - 0.07 * fl["crease"][mask])[:, None]  # cavities read a little darker
+    # the lunula (pale, where the matrix shows through) and the free edge (opaque keratin,
+    # off-white whatever the skin type) replace the nail bed's colour
+    w_lun = (0.55 * reg["lunula"][mask])[:, None]
+    w_free = (0.8 * reg["free_edge"][mask])[:, None]
+    rgb = (1 - w_lun - w_free) * rgb + w_lun * LUNULA_RGB + w_free * FREE_EDGE_RGB
+    rgb *= (1 - 0.05 * fl["crease"][mask])[:, None]  # cavities read a little darker
     lin = np.zeros(mask.shape + (3,))
     lin[mask] = rgb
     diffuse = sp.srgb_encode(ctx.raster.dilate(lin))
@@ -243,11 +273,18 @@ def hand_maps(ctx, ind):
     normal = rf.normal_map(grad)
 
     fingertip = reg["fingertip"]
-    level = (ind["oil"] * (1 + ind["palm_oil"] * palm + ind["tip_oil"] * fingertip + 0.25 * reg["pad"])
-             * (1 - ind["knuckle_dry"] * kn) * (1 - 0.35 * fl["crease"]) * (1 - 0.1 * fl["pores"]))
+    level = (
+        ind["oil"]
+        * (1 + ind["palm_oil"] * palm + ind["tip_oil"] * fingertip + 0.25 * reg["pad"])
+        * (1 - ind["knuckle_dry"] * kn)
+        * (1 - 0.35 * fl["crease"])
+        * (1 - 0.1 * fl["pores"])
+    )
     level = level * (1 - ind["dorsal_dry"] * reg["dorsum"]) * np.exp(
         sum(c * f for c, f in zip(ind["oil_pattern"], fl["oil"])))
-    level = (1 - nail) * level + nail * ind["nail_gloss"]
+    level = level * (1 - 0.4 * reg["nail_fold"])  # cuticles are dry
+    gloss = ind["nail_gloss"] * (1 - 0.35 * reg["free_edge"])
+    level = (1 - nail) * level + nail * gloss
     spec = np.repeat(np.clip(level, 0, 1)[..., None], 3, -1)
     return {"diffuse": diffuse.astype(np.float32), "normal": normal.astype(np.float32),
             "spec": spec.astype(np.float32)}

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from ...mesh import vertex_normals
 from .mesh_inputs import SkinMesh
 
 
@@ -58,16 +59,6 @@ def face_uv_derivatives(mesh: SkinMesh):
     pu = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) / det_safe[:, None]
     pv = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) / det_safe[:, None]
     return pu, pv, np.sign(det_safe)
-
-
-def vertex_normals(mesh: SkinMesh):
-    """Area-weighted vertex normals (N, 3) of the (welded) skin vertices."""
-    p = mesh.verts[mesh.faces]
-    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    vn = np.zeros_like(mesh.verts)
-    for k in range(3):
-        np.add.at(vn, mesh.faces[:, k], fn)
-    return _normalize(vn)
 
 
 def uv_vertex_tangents(mesh: SkinMesh, vn):
@@ -126,7 +117,7 @@ def rasterize(mesh: SkinMesh, height, width=None):
     face = face[fill_index]
     bary = bary[fill_index]
 
-    vn = vertex_normals(mesh)
+    vn = vertex_normals(mesh.verts, mesh.faces)
     t_uv, s_uv, _ = uv_vertex_tangents(mesh, vn)
     fv = mesh.faces[face]  # (H, W, 3)
     fuv = mesh.uv_f[face]

@@ -64,9 +64,10 @@ def palm_crease_curves(an):
     return {k: _catmull_rom(v) for k, v in curves.items()}
 
 
-_CREASE = {  # depth mm, half-width (sigma) mm
-    "distal_transverse": (0.30, 0.55), "proximal_transverse": (0.30, 0.55),
-    "thenar": (0.34, 0.6), "wrist_distal": (0.15, 0.4), "wrist_proximal": (0.10, 0.35),
+_CREASE = {  # depth mm, half-width (sigma) mm: major palmar creases are ~0.3-0.5 mm deep
+    # folds about 1.5-2 mm wide (a shadowed fold of the skin, not a drawn line)
+    "distal_transverse": (0.34, 0.8), "proximal_transverse": (0.34, 0.8),
+    "thenar": (0.38, 0.85), "wrist_distal": (0.18, 0.55), "wrist_proximal": (0.12, 0.45),
 }
 
 
@@ -111,7 +112,7 @@ def layer_flexion(an, sel):
             lines = [(-0.3, 0.2)]
             w = near * palmar_side
         for off, depth in lines:
-            h[kind] -= depth * w * np.exp(-0.5 * ((s - off) / 0.35) ** 2)
+            h[kind] -= depth * w * np.exp(-0.5 * ((s - off) / 0.45) ** 2)
     return h * sel
 
 
@@ -124,7 +125,9 @@ def layer_knuckle(an, sel, noise):
         sigma, period, amp = ((5.0, 2.4, 0.05), (3.4, 1.35, 0.09), (2.2, 1.1, 0.06))[kind]
         s2 = s - 1.5 * (1 - an.side_cos) + 0.25 * noise  # arcs bend proximally at the sides
         env = np.exp(-0.5 * (s / sigma) ** 2)
-        h[kind] -= amp * near * dorsal_side * env * (0.5 - 0.5 * np.cos(2 * np.pi * s2 / period)) ** 2
+        h[kind] -= (
+            amp * near * dorsal_side * env * (0.5 - 0.5 * np.cos(2 * np.pi * s2 / period)) ** 2
+        )
     return h * sel
 
 
@@ -150,7 +153,7 @@ def layer_fine(an, pos, sel):
     n1 = sine_noise(pos, 6.0, seed=11)
     n2 = sine_noise(pos, 6.0, seed=12)
     a = np.sin(2 * np.pi * (pos @ an.frame.f) / 0.75 + 2.5 * n1)
-    b = np.sin(2 * np.pi * (pos @ (0.6 * an.frame.l + 0.8 * an.frame.n)) / 0.9 + 2.5 * n2)
+    b = np.sin(2 * np.pi * (pos @ (0.6 * an.frame.lateral + 0.8 * an.frame.n)) / 0.9 + 2.5 * n2)
     h = -0.012 * (np.maximum(a, 0) ** 3 + 0.7 * np.maximum(b, 0) ** 3)
     return h * (1 - 0.7 * an.palmar) * _aa(an, 0.75) * sel
 
@@ -159,7 +162,7 @@ def layer_pores(an, sel, seed=5):
     rng = np.random.default_rng(seed)
     density = an.texel_mm ** 2 / 0.45  # ~ one pore per 0.45 mm²
     imp = (rng.random(an.bone.shape) < density).astype(np.float64)
-    h = -ndimage.gaussian_filter(imp, 0.75) * 2 * np.pi * 0.75 ** 2 * 0.02
+    h = -ndimage.gaussian_filter(imp, 0.75) * 2 * np.pi * 0.75 ** 2 * 0.028
     return h * (1 - 0.6 * an.palmar) * sel
 
 
@@ -179,16 +182,25 @@ def layer_prints(an, pos, sel):
         d = pos[m] - c
         a_, l_ = d @ ax, d @ lat
         # a loop / whorl: ellipses elongated along the finger, bent into a loop on one side
-        r = np.sqrt((a_ / 1.5) ** 2 + l_ ** 2) + 0.35 * np.maximum(a_, 0) * np.sign(l_ + 0.5) * (fi % 2)
+        r = np.sqrt((a_ / 1.5) ** 2 + l_**2) + 0.35 * np.maximum(a_, 0) * np.sign(l_ + 0.5) * (
+            fi % 2
+        )
         phase = 2 * np.pi * r / 0.48 + 1.2 * warp[m]
         h[m] = 0.018 * np.cos(phase)
     w = an.palmar * smoothstep(0.1, 0.35, an.u) * in_bones(an, DISTAL_BONES)
     return h * w * _aa(an, 0.48)
 
 
-def layer_nail(nail_mask):
-    edge = ndimage.gaussian_filter(nail_mask, 1.0)
-    return 0.25 * smoothstep(0.35, 0.85, edge)
+def layer_nail(an, regions):
+    """The nail plate raised 0.25 mm with a rounded rim, the groove where it meets its folds,
+    and the slightly puffed proximal and lateral folds."""
+    tm = float(np.median(an.texel_mm))
+    nail = regions["nail"]
+    edge = ndimage.gaussian_filter(nail, 0.12 / tm)
+    plate = 0.25 * smoothstep(0.2, 0.8, edge)
+    e = ndimage.gaussian_filter(nail, 0.25 / tm)
+    groove = 4 * e * (1 - e) * (1 - regions["free_edge"])
+    return plate - 0.09 * groove + 0.06 * regions["nail_fold"]
 
 
 def layer_nail_ridges(an, pos, nail_mask):
@@ -220,7 +232,7 @@ def build_layers(raster, an, regions):
         "fine": layer_fine(an, pos, sel),
         "pores": layer_pores(an, sel),
         "prints": layer_prints(an, pos, sel),
-        "nail": layer_nail(regions["nail"]),
+        "nail": layer_nail(an, regions),
         "nail_ridges": layer_nail_ridges(an, pos, regions["nail"]),
     }
     return {k: raster.dilate(v).astype(np.float32) for k, v in layers.items()}

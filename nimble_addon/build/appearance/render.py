@@ -1,6 +1,7 @@
 """Render the light vs dark skin comparison (docs/images/appearance_light_dark.png) with bpy.
 
-    python -m nimble_addon.build.appearance.render [--textures build_cache/appearance/<key>/textures.npz]
+    python -m nimble_addon.build.appearance.render
+        [--textures build_cache/appearance/<key>/textures.npz]
         [--out docs/images/appearance_light_dark.png] [--samples 16]
 
 Four hands on the template skin (UVs from the mesh): the population's lightest and darkest
@@ -140,7 +141,9 @@ def render(textures, mesh, alphas, out, samples=16, size=(1600, 640)):
         alpha = alphas[tone]
         if rmat is not None:
             model = types.SimpleNamespace(has_textures=True, textures_space=textures)
-            mat = rmat.build_skin_material(model, f"{tone} {side} skin", uv_map="UVMap", alpha=alpha)
+            mat = rmat.build_skin_material(
+                model, f"{tone} {side} skin", uv_map="UVMap", alpha=alpha
+            )
         else:
             mat = _fallback_material(bpy, textures, alpha, f"{tone} {side} skin")
         ob.data.materials.append(mat)

@@ -1,4 +1,5 @@
-"""Build-time quasi-static soft-tissue physics for the NIMBLE hand (numpy/scipy; see docs/PHYSICS.md).
+"""Build-time quasi-static soft-tissue physics for the NIMBLE hand (numpy/scipy; see
+docs/PHYSICS.md).
 
 - ``fem``: stable Neo-Hookean tets (Smith et al. 2018): energy, gradient, PSD-projected Hessian.
 - ``contact``: point-triangle distances, signed distance / winding numbers, penalty contacts.

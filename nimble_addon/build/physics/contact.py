@@ -82,8 +82,9 @@ class Surface:
         d = P - q
         sgn = np.where(np.einsum("nc,nc->n", d, pn) < 0, -1.0, 1.0)
         sd = sgn * dist
-        normal = np.where((dist > 1e-4)[:, None], sgn[:, None] * d / np.maximum(dist, 1e-300)[:, None],
-                          fn[fi])
+        normal = np.where(
+            (dist > 1e-4)[:, None], sgn[:, None] * d / np.maximum(dist, 1e-300)[:, None], fn[fi]
+        )
         return sd, fi, lmb, q, normal
 
 

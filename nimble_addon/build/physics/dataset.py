@@ -91,7 +91,9 @@ def run_worker(model, worker=0, workers=1, n_random=N_RANDOM, seed=0, log=print,
 
     d = cache_dir(model)
     names, poses = pose_list(model, n_random, seed)
-    (d / "poses.json").write_text(json.dumps({"names": names, "n_presets": len(model.pose_presets)}))
+    (d / "poses.json").write_text(
+        json.dumps({"names": names, "n_presets": len(model.pose_presets)})
+    )
     np.save(d / "poses.npy", poses)
     if worker == 0 and not (d / "model.npz").exists():
         from ...formats.packaged import save_packaged
@@ -121,7 +123,7 @@ def run_worker(model, worker=0, workers=1, n_random=N_RANDOM, seed=0, log=print,
         x_init = None
         if pbs is not None:
             model.all_pbs = pbs
-            x_init = model.forward(pose_aa=poses[i]).vertices[0, nb:]
+            x_init = model.forward(dtype=np.float64, pose_aa=poses[i]).vertices[0, nb:]
             model.all_pbs = warm
         t0, c0 = time.time(), time.process_time()
         it = ITERS_PRESET if i < n_presets else ITERS_RANDOM

@@ -29,10 +29,6 @@ def lame_to_snh(mu_lame, lam_lame):
     return 4.0 / 3.0 * mu_lame, lam_lame + 5.0 / 6.0 * mu_lame
 
 
-def youngs_poisson_to_lame(E, nu):
-    return E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
-
-
 class TetMesh:
     """Rest-state precomputation for a set of tets.
 
@@ -68,8 +64,8 @@ class TetMesh:
         self.exact = np.ones(len(T), bool)
         # dF/dx as a (t, 9, 12) matrix: B[3l + j, 3k + l] = G[k, j]
         B = np.zeros((len(T), 3, 3, 4, 3))
-        for l in range(3):
-            B[:, l, :, :, l] = G.transpose(0, 2, 1)
+        for c in range(3):
+            B[:, c, :, :, c] = G.transpose(0, 2, 1)
         self.B = B.reshape(len(T), 9, 12)
         # sparsity pattern of the assembled (3n, 3n) Hessian, and where each element entry goes
         dof = (3 * T[:, :, None] + np.arange(3)[None, None]).reshape(-1, 12)  # (t, 12)

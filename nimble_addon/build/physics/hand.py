@@ -25,7 +25,7 @@ Simulated vertices: all muscle vertices, then all skin vertices (x = [muscle | s
 import numpy as np
 import scipy.sparse as sp
 
-from ...constants import BONE_HEAD_JOINT, JOINT_BONE, N_BONES
+from ...constants import BONE_HEAD_JOINT, JOINT_BONE
 from ... import forward as fw
 from ...rotations import aa_to_matrix
 from . import contact, fem, solver
@@ -80,11 +80,6 @@ def _closest(P, V, F):
     sqd, idx, lmb = gp.squared_distance(np.asarray(P, float), np.asarray(V, float),
                                         np.asarray(F, np.int32), use_cpp=True)
     return np.sqrt(sqd), np.asarray(idx, np.int64), np.asarray(lmb, float)
-
-
-def _face_normals(V, F):
-    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    return n / (np.linalg.norm(n, axis=1, keepdims=True) + 1e-300)
 
 
 class HandPhysics:
@@ -195,7 +190,7 @@ class HandPhysics:
     def kinematics(self, pose_aa):
         """pose_aa (20, 3) -> (bone_v (NB, 3), skin transforms (25, 4, 4), LBS [muscle|skin])."""
         m = self.model
-        out = m.forward(pose_aa=pose_aa)
+        out = m.forward(dtype=np.float64, pose_aa=pose_aa)
         rot = aa_to_matrix(np.asarray(pose_aa, float)[None])
         _, skin_tf = fw.kinematic_chain(rot, m.rest_joints())
         return out.bone_v[0], skin_tf[0], out.vertices[0, self.nb:]
@@ -225,15 +220,20 @@ class HandPhysics:
         if len(deep):  # confirm "inside" with winding numbers (LBS can fold muscle surfaces)
             w = contact.winding_numbers(S[p[deep]], M, self.muscle_f)
             act[deep[w < 0.5]] = False
-        pts.append(nm + p[act]); tris.append(self.muscle_f[fi[act]]); barys.append(lmb[act])
-        nrms.append(nf[act]); gaps.append(np.full(act.sum(), SKIN_MUSCLE_GAP))
+        pts.append(nm + p[act])
+        tris.append(self.muscle_f[fi[act]])
+        barys.append(lmb[act])
+        nrms.append(nf[act])
+        gaps.append(np.full(act.sum(), SKIN_MUSCLE_GAP))
         kinds.append(np.full(act.sum(), K_CONTACT))
         # 2. muscle surface outside bone (bone fixed)
         B = self._bone_v
         p = self.muscle_surf[self.free[self.muscle_surf]]
         sd, fi, lmb, q, nf = self.bone_surface.signed(M[p], B)
         act = sd < MUSCLE_BONE_GAP + 0.5
-        pts.append(p[act]); tris.append(np.full((act.sum(), 3), -1)); barys.append(lmb[act])
+        pts.append(p[act])
+        tris.append(np.full((act.sum(), 3), -1))
+        barys.append(lmb[act])
         nrms.append(nf[act])
         gaps.append(MUSCLE_BONE_GAP + np.einsum("nc,nc->n", nf[act], q[act]))
         kinds.append(np.full(act.sum(), K_CONTACT))
@@ -244,8 +244,11 @@ class HandPhysics:
             q0 = np.einsum("nk,nkc->nc", lmb, self.S0[F[fi]])
             far_at_rest = np.linalg.norm(self.S0[pc] - q0, axis=1) > SELF_REST_EXCLUDE_MM
             act = (sd < SELF_GAP + 0.5) & (sd > -SELF_MAX_DEPTH) & far_at_rest
-            pts.append(nm + pc[act]); tris.append(nm + F[fi[act]]); barys.append(lmb[act])
-            nrms.append(nf[act]); gaps.append(np.full(act.sum(), SELF_GAP))
+            pts.append(nm + pc[act])
+            tris.append(nm + F[fi[act]])
+            barys.append(lmb[act])
+            nrms.append(nf[act])
+            gaps.append(np.full(act.sum(), SELF_GAP))
             kinds.append(np.full(act.sum(), K_SELF))
         point = np.concatenate(pts)
         tri = np.concatenate(tris).astype(np.int64)

@@ -14,7 +14,7 @@ no correctives (rigid). The block-sparse file stores one (3, 9) block per (verte
 
 import numpy as np
 
-from ...constants import BONE_PARENTS, JOINT_BONE, JOINT_PARENTS, N_BONES, N_POSE_FEATURES
+from ...constants import BONE_PARENTS, JOINT_BONE, JOINT_PARENTS, N_POSE_FEATURES
 from ... import forward as fw
 from ...rotations import aa_to_matrix
 

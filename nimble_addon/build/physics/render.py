@@ -31,7 +31,7 @@ def _meshes(model, pose_aa):
     try:
         for side, pbs in (("lbs", np.zeros_like(keep)), ("cor", keep)):
             model.all_pbs = pbs
-            o = model.forward(pose_aa=pose_aa)
+            o = model.forward(dtype=np.float64, pose_aa=pose_aa)
             out[f"{side}_skin"] = o.skin_v[0]
             out[f"{side}_muscle"] = o.muscle_v[0]
             out[f"{side}_bone"] = o.bone_v[0]

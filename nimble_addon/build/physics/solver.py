@@ -41,10 +41,13 @@ class Contacts:
         r = np.arange(mc)
         for c in range(3):
             ok = point >= 0
-            rows.append(r[ok]); cols.append(3 * point[ok] + c); vals.append(normal[ok, c])
+            rows.append(r[ok])
+            cols.append(3 * point[ok] + c)
+            vals.append(normal[ok, c])
             for a in range(3):
                 ok = tri[:, a] >= 0
-                rows.append(r[ok]); cols.append(3 * tri[ok, a] + c)
+                rows.append(r[ok])
+                cols.append(3 * tri[ok, a] + c)
                 vals.append(-bary[ok, a] * normal[ok, c])
         A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                           shape=(mc, 3 * n))

@@ -13,6 +13,7 @@ trapezium under the thumb and the pisiform, remeshed.
 import numpy as np
 
 from ...constants import BONE_HEAD_JOINT, BONE_NAMES, BONE_TAIL_JOINT, JOINT_PARENTS, JOINT_BONE
+from ...mesh import taubin_smooth
 from . import geom
 
 # (base w, base h, shaft w, shaft h, head w, head h, reference length) mm, a 185 mm hand.
@@ -84,7 +85,9 @@ def _grid_mesh(rings, pole0, pole1):
     R, N, _ = rings.shape
     V = np.concatenate([pole0[None], rings.reshape(-1, 3), pole1[None]])
     F = []
-    idx = lambda r, k: 1 + r * N + (k % N)
+    def idx(r, k):
+        return 1 + r * N + (k % N)
+
     for k in range(N):
         F.append((0, idx(0, k + 1), idx(0, k)))
     for r in range(R - 1):
@@ -109,7 +112,7 @@ def long_bone(b, joints, frames, skin_V, skin_F, n_around=14, n_body=7, n_cap=3,
     """Closed mesh (V, F) of bone b (not the carpal). Also returns masks of the proximal
     articular (cup) vertices and the distal head-cap vertices."""
     A, D, Lf = frames
-    a, d, l = A[b], D[b], Lf[b]
+    a, d, lat = A[b], D[b], Lf[b]
     h, t = BONE_HEAD_JOINT[b], BONE_TAIL_JOINT[b]
     Jh, Jt = joints[h], joints[t]
     L = np.linalg.norm(Jt - Jh)
@@ -128,7 +131,9 @@ def long_bone(b, joints, frames, skin_V, skin_F, n_around=14, n_body=7, n_cap=3,
     # proximal end: the cup around the parent's head (phalanges) or a shallow concave facet
     parent = JOINT_BONE[JOINT_PARENTS[h]] if JOINT_PARENTS[h] >= 0 else 0
     if meta:
-        cup_depth = lambda rho_frac: 0.5 * GAP + 0.8 * (1 - rho_frac**2)
+        def cup_depth(rho_frac):
+            return 0.5 * GAP + 0.8 * (1 - rho_frac**2)
+
         s_base_end = 0.5 * GAP + 0.8
     else:
         pw = bone_dims(parent, joints)
@@ -141,7 +146,14 @@ def long_bone(b, joints, frames, skin_V, skin_F, n_around=14, n_body=7, n_cap=3,
         if distal:
             ctrl_v = [(wb, hb), (wb * 0.9, hb * 0.9), (ws, hs), (ws, hs), (wh, hh), (wh * 0.9, hh)]
         else:
-            ctrl_v = [(wb, hb), (wb * 0.92, hb * 0.92), (ws, hs), (ws * 1.05, hs * 1.05), (wh, hh), (wh, hh)]
+            ctrl_v = [
+                (wb, hb),
+                (wb * 0.92, hb * 0.92),
+                (ws, hs),
+                (ws * 1.05, hs * 1.05),
+                (wh, hh),
+                (wh, hh),
+            ]
         return _smooth_profile(s_frac, ctrl_t, np.array(ctrl_v))
 
     def radius(s, phi_):
@@ -165,7 +177,7 @@ def long_bone(b, joints, frames, skin_V, skin_F, n_around=14, n_body=7, n_cap=3,
         # metacarpal shafts bow dorsally (their dorsal face is nearly level with the heads)
         bow = META_BOW * np.sin(np.pi * np.clip(s / L, 0, 1)) if meta else 0.0
         rings.append(Jh + s * a + bow * d
-                     + r[:, None] * (np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * l))
+                     + r[:, None] * (np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * lat))
     # distal cap: ellipsoid around the distal joint (or the tuft ending at the fingertip joint)
     caps = []
     if distal:
@@ -175,7 +187,9 @@ def long_bone(b, joints, frames, skin_V, skin_F, n_around=14, n_body=7, n_cap=3,
             ang = u * np.pi / 2
             s = L - cap_len + cap_len * np.sin(ang)
             rr = r_end * np.cos(ang)
-            caps.append(Jh + s * a + rr[:, None] * (np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * l))
+            caps.append(
+                Jh + s * a + rr[:, None] * (np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * lat)
+            )
         pole1 = Jt
     else:
         r_eq = radius(L, phi)
@@ -184,7 +198,9 @@ def long_bone(b, joints, frames, skin_V, skin_F, n_around=14, n_body=7, n_cap=3,
             ang = k / (n_cap + 1) * np.pi / 2
             s = L + r_ax * np.sin(ang)
             rr = r_eq * np.cos(ang)
-            caps.append(Jh + s * a + rr[:, None] * (np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * l))
+            caps.append(
+                Jh + s * a + rr[:, None] * (np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * lat)
+            )
         pole1 = Jt + r_ax * a
     # proximal cup
     r_base = radius(s0, phi)
@@ -192,7 +208,7 @@ def long_bone(b, joints, frames, skin_V, skin_F, n_around=14, n_body=7, n_cap=3,
     for k in range(n_cup, 0, -1):
         frac = k / (n_cup + 1)
         rho = r_base * frac
-        off = rho[:, None] * (np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * l)
+        off = rho[:, None] * (np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * lat)
         if meta:
             s = cup_depth(frac) * np.ones(n_around)
         else:
@@ -204,7 +220,7 @@ def long_bone(b, joints, frames, skin_V, skin_F, n_around=14, n_body=7, n_cap=3,
     else:
         pole0 = Jh + _ray_ellipsoid(Jh, Q, np.zeros(3), a) * a
     all_rings = np.array(cup + rings + caps)
-    all_rings = _clamp_to_skin(all_rings, Jh, a, d, l, skin_V, skin_F, n_skip=len(cup))
+    all_rings = _clamp_to_skin(all_rings, Jh, a, d, lat, skin_V, skin_F, n_skip=len(cup))
     V, F = _grid_mesh(all_rings, pole0, pole1)
     n = n_around
     ring_id = np.concatenate([[-1], np.repeat(np.arange(len(all_rings)), n), [len(all_rings)]])
@@ -224,7 +240,7 @@ def _ray_ellipsoid(c, Q, off, a):
     return (-qb + np.sqrt(disc)) / (2 * qa)
 
 
-def _clamp_to_skin(rings, Jh, a, d, l, V, F, n_skip):
+def _clamp_to_skin(rings, Jh, a, d, lat, V, F, n_skip):
     """Shrink ring radii so every ring point keeps the minimal tissue layer to the skin."""
     R, N, _ = rings.shape
     out = rings.copy()
@@ -280,7 +296,9 @@ def carpal_block(joints, frames, skin_V, skin_F, long_bones):
     # pisiform (palmar, ulnar side) and scaphoid tubercle (palmar, radial)
     uln = np.sign(lat[3] - lat[0]) * l0
     add(J0 + 8.0 * a0 + (mid_l * l0) + uln * (half_w - 4) - d0 * 6.0, (a0, d0, l0), (4.5, 4.5, 4.5))
-    add(J0 + 10.0 * a0 + (mid_l * l0) - uln * (half_w - 6) - d0 * 5.0, (a0, d0, l0), (4.5, 4.5, 4.5))
+    add(
+        J0 + 10.0 * a0 + (mid_l * l0) - uln * (half_w - 6) - d0 * 5.0, (a0, d0, l0), (4.5, 4.5, 4.5)
+    )
     P = np.concatenate(pts)
     # the palmar face of the carpus is concave (the carpal tunnel between the scaphoid
     # tubercle/trapezium and the pisiform/hook of the hamate)
@@ -304,7 +322,7 @@ def carpal_block(joints, frames, skin_V, skin_F, long_bones):
                 u = (cen - V[bad])
                 u /= np.linalg.norm(u, axis=1, keepdims=True)
                 V[bad] += u * (0.8 - sdb[bad, None])
-        V = geom.laplacian_smooth(V, F, iters=1)
+        V = taubin_smooth(V, F, iterations=1)
         if not bad.any() and not moved:
             break
     return V, F
@@ -326,7 +344,9 @@ def _star_hull(P, n_points=420, groove=None):
     flip = np.einsum("ij,ij->i", n, S[SF].mean(1)) < 0  # qhull's simplices are unoriented
     SF[flip] = SF[flip][:, ::-1]
     c = HV.mean(0)
-    t = geom.ray_hits(np.repeat(c[None], len(S), 0), S / np.linalg.norm(S, axis=1, keepdims=True), HV, HF)
+    t = geom.ray_hits(
+        np.repeat(c[None], len(S), 0), S / np.linalg.norm(S, axis=1, keepdims=True), HV, HF
+    )
     S = S / np.linalg.norm(S, axis=1, keepdims=True)
     if groove is not None:  # (axis, palmar unit, lateral unit, depth mm): the carpal tunnel
         axis, palm, lat, depth = groove
@@ -338,7 +358,7 @@ def _star_hull(P, n_points=420, groove=None):
         t = t - depth * w
     V = c + S * t[:, None]
     F = geom.orient_outward(V, np.asarray(SF, np.int64))
-    V = geom.laplacian_smooth(V, F, iters=2)
+    V = taubin_smooth(V, F, iterations=2)
     return V, F
 
 
@@ -397,7 +417,9 @@ def build_bones(joints, dorsal_hint, skin_V, skin_F):
         kind, _ = bone_kind(b)
         n_around = 15 if kind.startswith("met") else (12 if kind.startswith("dis") else 14)
         n_body = 9 if kind.startswith("met") else 7
-        V, F, cup, cap = long_bone(b, joints, frames, skin_V, skin_F, n_around=n_around, n_body=n_body)
+        V, F, cup, cap = long_bone(
+            b, joints, frames, skin_V, skin_F, n_around=n_around, n_body=n_body
+        )
         meshes[b] = (V, F)
         masks[b] = dict(cup=cup, cap=cap)
     V, F = carpal_block(joints, frames, skin_V, skin_F,

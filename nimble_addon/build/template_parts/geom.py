@@ -2,10 +2,7 @@
 
 import numpy as np
 
-
-def face_normals(V, F):
-    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    return n / (np.linalg.norm(n, axis=1, keepdims=True) + 1e-300)
+from ...mesh import vertex_normals
 
 
 def signed_volume(V, F):
@@ -59,7 +56,9 @@ def winding_number(P, V, F):
     """Generalized winding number of points P (n, 3) w.r.t. the triangle mesh (V, F)."""
     import gpytoolbox as gp
 
-    return gp.fast_winding_number(np.asarray(P, float), np.asarray(V, float), np.asarray(F, np.int32))
+    return gp.fast_winding_number(
+        np.asarray(P, float), np.asarray(V, float), np.asarray(F, np.int32)
+    )
 
 
 def inside(P, V, F):
@@ -84,7 +83,8 @@ def closest_points(P, V, F):
 
 
 def ray_hits(origins, dirs, V, F):
-    """Distance along each ray (origins + t·dirs, unit dirs) to the first hit of (V, F); inf if none."""
+    """Distance along each ray (origins + t·dirs, unit dirs) to the first hit of (V, F); inf if
+    none."""
     import gpytoolbox as gp
 
     t, _, _ = gp.ray_mesh_intersect(np.asarray(origins, float), np.asarray(dirs, float), V,
@@ -113,8 +113,14 @@ def tetrahedralize(V, F, minratio=1.6, mindihedral=12.0, maxvolume=-1.0):
     with tempfile.TemporaryDirectory() as tmp:  # tetgen writes _skipped.* files on failure
         os.chdir(tmp)
         try:
-            nodes, tets = tg.tetrahedralize(nobisect=True, quality=True, minratio=minratio,
-                                            mindihedral=mindihedral, maxvolume=maxvolume, quiet=True)[:2]
+            nodes, tets = tg.tetrahedralize(
+                nobisect=True,
+                quality=True,
+                minratio=minratio,
+                mindihedral=mindihedral,
+                maxvolume=maxvolume,
+                quiet=True,
+            )[:2]
         finally:
             os.chdir(cwd)
     nodes = np.asarray(nodes, float)
@@ -133,29 +139,12 @@ def remesh(V, F, h, iters=10):
     return np.asarray(V2, float), np.asarray(F2, np.int64)
 
 
-def laplacian_smooth(V, F, iters=3, lam=0.5, mu=-0.53):
-    """Taubin smoothing (low shrinkage)."""
-    import scipy.sparse as sp
-
-    n = len(V)
-    i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], F[:, 1], F[:, 2], F[:, 0]])
-    j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0], F[:, 1], F[:, 2]])
-    A = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)).tocsr()
-    A.data[:] = 1.0
-    deg = np.asarray(A.sum(1)).ravel()
-    W = sp.diags(1.0 / deg) @ A
-    V = V.copy()
-    for _ in range(iters):
-        V = V + lam * (W @ V - V)
-        V = V + mu * (W @ V - V)
-    return V
-
-
 def improve_tets(V, T, fixed, threshold=15.0, rounds=12, seed=0, n_trials=16, surface_F=None,
                  surface_step=0.0):
-    """Smart smoothing of the interior tet nodes (``fixed`` (n,) bool marks the surface) that belong to poor tets
-    (minimum dihedral below ``threshold`` degrees): each is moved to the best of a few trial
-    positions (towards the centroid of its neighbours, or seeded random nudges) when that raises
+    """Smart smoothing of the interior tet nodes (``fixed`` (n,) bool marks the surface) that
+    belong to poor tets (minimum dihedral below ``threshold`` degrees): each is moved to the best of
+    a few trial positions (towards the centroid of its neighbours, or seeded random nudges) when
+    that raises
     the worst dihedral angle of its incident tets and keeps them positive. The surface nodes
     never move, unless ``surface_step`` > 0: then surface nodes of poor tets may also slide in
     their tangent plane (normals from ``surface_F``) by up to that distance in all. Returns V."""
@@ -172,7 +161,7 @@ def improve_tets(V, T, fixed, threshold=15.0, rounds=12, seed=0, n_trials=16, su
         bad = np.where(q < threshold)[0]
         cand = np.unique(T[bad])
         if surface_step > 0:
-            N = _vertex_normals(V, surface_F, len(V))
+            N = vertex_normals(V, surface_F)
         else:
             cand = cand[~fixed[cand]]
         if len(cand) == 0:
@@ -191,7 +180,9 @@ def improve_tets(V, T, fixed, threshold=15.0, rounds=12, seed=0, n_trials=16, su
                 d = rng.normal(size=(n_trials, 3))
                 d -= (d @ N[v])[:, None] * N[v]
                 d *= surface_step / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-                trials = list(V0[v] + d * rng.uniform(0.3, 1.0, size=(n_trials, 1)))  # total slide <= step
+                trials = list(
+                    V0[v] + d * rng.uniform(0.3, 1.0, size=(n_trials, 1))
+                )  # total slide <= step
             else:
                 trials = [p0 + step * (centroid - p0) for step in (1.0, 0.6, 0.3, 0.15)]
                 trials += list(p0 + rng.normal(scale=0.15 * h, size=(n_trials, 3)))
@@ -207,22 +198,6 @@ def improve_tets(V, T, fixed, threshold=15.0, rounds=12, seed=0, n_trials=16, su
         if not improved:
             break
     return V
-
-
-def _vertex_normals(V, F, n):
-    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    N = np.zeros((n, 3))
-    for k in range(3):
-        np.add.at(N, F[:, k], fn)
-    return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-12)
-
-
-def tet_boundary(T):
-    """Boundary faces (outward for positive tets) of a tet mesh: faces used by one tet only."""
-    faces = np.concatenate([T[:, [1, 2, 3]], T[:, [0, 3, 2]], T[:, [0, 1, 3]], T[:, [0, 2, 1]]])
-    key = np.sort(faces, axis=1)
-    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    return faces[cnt[inv.ravel()] == 1]
 
 
 

@@ -34,8 +34,8 @@ def bone_frames(joints, dorsal_hint):
     a /= np.linalg.norm(a, axis=1, keepdims=True)
     d = dorsal_hint[h] - np.einsum("ij,ij->i", dorsal_hint[h], a)[:, None] * a
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    l = np.cross(a, d)
-    return a, d, l
+    lat = np.cross(a, d)
+    return a, d, lat
 
 
 def _ray(V, F, o, u):
@@ -76,12 +76,12 @@ def refine_joints(V, F, src_joints, src_rot, head_height):
         if dist < CMC_SPACING:
             J[j] = J[nb] + u / dist * CMC_SPACING
     for _ in range(2):
-        a, d, l = bone_frames(J, dors)
+        a, d, lat = bone_frames(J, dors)
         Jn = J.copy()
         for j in range(25):
             kind = joint_kind(j)
             b = _bone_at(j)
-            dj, lj = d[b], l[b]
+            dj, lj = d[b], lat[b]
             # lateral centring
             c = J[j]
             if kind not in ("wrist", "cmc", "mcp"):  # fingers only: palm joints keep webxr's

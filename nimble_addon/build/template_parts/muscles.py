@@ -14,6 +14,7 @@ through a tendon, the belly's vertices nearest that bone (within ``TENDON_MAX``)
 import numpy as np
 
 from ...constants import BONE_HEAD_JOINT, BONE_NAMES, BONE_TAIL_JOINT, MUSCLE_GROUP_NAMES
+from ...mesh import taubin_smooth, vertex_normals
 from . import geom
 
 SKIN_CLEARANCE = 2.8
@@ -115,7 +116,9 @@ def group_specs(B):
         d_caps.append((0.5 * (B.p(ma, 0.8) + B.p(mb, 0.8)) + dors_n * 1.0,
                        B.p(name, 0.2, 0.0, side * (B.ws(name) + 0.8)), 3.5, 2.5, None, 1))
         name, side = ins_p
-        own = ma if side > 0 else mb  # the palmar interosseous arises from the finger's own metacarpal
+        own = (
+            ma if side > 0 else mb
+        )  # the palmar interosseous arises from the finger's own metacarpal
         pi0 = B.p(own, 0.15, -B.hs(own) - 1.0, side * (0.6 * B.ws(own) + 2.0))
         pi1 = B.p(own, 0.8, -B.hs(own) - 1.0, side * (0.6 * B.ws(own) + 2.0))
         p_caps.append((pi0, pi1, 4.8, 4.2, None, 1))
@@ -217,14 +220,21 @@ def build_muscles(joints, frames, bone_meshes, skin_V, skin_F, target_faces=1100
     for g in range(7):
         vol = np.pad(_clean_field(out[g]), 1, constant_values=1.0)
         if vol.min() >= 0:
-            raise RuntimeError(f"muscle group {MUSCLE_GROUP_NAMES[g]} is empty (raw min {out[g].min():.2f})")
+            raise RuntimeError(
+                f"muscle group {MUSCLE_GROUP_NAMES[g]} is empty (raw min {out[g].min():.2f})"
+            )
         verts, faces, _, _ = marching_cubes(vol, 0.0, spacing=(VOXEL,) * 3)
         verts = verts - VOXEL + lo
         faces = np.asarray(faces, np.int64)
         verts, faces = _keep_big_components(verts, faces, min_volume=30.0, keep=N_MUSCLES[g])
         surf.append((verts, faces))
-    area = sum(float(np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum() / 2)
-               for v, f in surf)
+    area = sum(
+        float(
+            np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum()
+            / 2
+        )
+        for v, f in surf
+    )
     edge = np.sqrt(area / (target_faces * 0.433 * 0.93))
     Vs, Fs, Ts, grp = [], [], [], []
     att_v, att_b = [], []
@@ -239,7 +249,7 @@ def build_muscles(joints, frames, bone_meshes, skin_V, skin_F, target_faces=1100
             remap = -np.ones(len(v), np.int64)
             remap[used] = np.arange(len(used))
             vc, fc = v[used], remap[fc]
-            vc = geom.laplacian_smooth(vc, fc, iters=4)
+            vc = taubin_smooth(vc, fc, iterations=4)
             fc = geom.orient_outward(vc, fc)
             for scale in (1.0, 0.85, 0.7, 0.55):
                 vr, fr = geom.remesh(vc, fc, edge * scale, iters=10)
@@ -254,7 +264,10 @@ def build_muscles(joints, frames, bone_meshes, skin_V, skin_F, target_faces=1100
                                               surface_F=fr, surface_step=0.3)
                     break
                 except RuntimeError as exc:
-                    print(f"muscle group {g}: component of {len(vc)} vertices, edge {edge * scale:.2f}: {exc}; retrying")
+                    print(
+                        f"muscle group {g}: component of {len(vc)} vertices, "
+                        f"edge {edge * scale:.2f}: {exc}; retrying"
+                    )
             else:
                 raise RuntimeError(f"muscle group {g}: could not tetrahedralize")
             surf_all.append((g, len(vr), nodes, fr, tets))
@@ -315,21 +328,15 @@ def _repair_against_bones(V, F, BV, BF, bone_meshes, clearance=0.35, iters=6):
             if len(hit):
                 from scipy.spatial import cKDTree
 
-                N = _vertex_normals(V, F)
-                near = np.unique(np.concatenate(cKDTree(V).query_ball_point(hit, 3.0)).astype(np.int64))
+                N = vertex_normals(V, F)
+                near = np.unique(
+                    np.concatenate(cKDTree(V).query_ball_point(hit, 3.0)).astype(np.int64)
+                )
                 V[near] -= 0.6 * N[near]
                 changed = True
         if not changed:
             break
     return V
-
-
-def _vertex_normals(V, F):
-    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    N = np.zeros_like(V)
-    for k in range(3):
-        np.add.at(N, F[:, k], n)
-    return N / (np.linalg.norm(N, axis=1, keepdims=True) + 1e-12)
 
 
 def _clean_field(f):

@@ -77,7 +77,9 @@ def harmonic_extension(V, T, n_surface, W_surface):
     E = np.concatenate([T[:, [a, b]] for a in range(4) for b in range(a + 1, 4)])
     E = np.unique(np.sort(E, 1), axis=0)
     w = 1.0 / np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
-    A = sp.coo_matrix((np.r_[w, w], (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    A = sp.coo_matrix(
+        (np.r_[w, w], (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)
+    ).tocsr()
     L = sp.diags(np.asarray(A.sum(1)).ravel()) - A
     W = np.zeros((n, W_surface.shape[1]))
     W[:n_surface] = W_surface

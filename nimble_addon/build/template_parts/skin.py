@@ -30,8 +30,9 @@ def hand_length(V):
     return float(V[:, 0].max())
 
 
-def build_skin(cache_dir, target_length=185.0, target_breadth=85.0, edge=3.0, tet_quality=(2.0, 10.0),
-               seed=0):
+def build_skin(
+    cache_dir, target_length=185.0, target_breadth=85.0, edge=3.0, tet_quality=(2.0, 10.0), seed=0
+):
     """Returns dict: V (n, 3) skin tet nodes (surface first), F (m, 3) outward surface faces,
     T (t, 4) positive tets, n_surface, uv (k, 2), uv_f (m, 3), src_joints (25, 3) the webxr
     joints in the model frame, src_joint_rot (25, 3, 3), thumb_mask (n_surface,), scale info."""

@@ -25,7 +25,7 @@ def _shared(name, color, roughness, created=None):
     if mat is None:
         mat = _principled(bpy.data.materials.new(name), color, roughness)
         if created is not None:
-            created.add(bpy.data.materials, mat)
+            created.add(mat)
     return mat
 
 
