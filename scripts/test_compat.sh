@@ -6,12 +6,12 @@
 #   bash scripts/test_compat.sh 4.5 4.2         # also 4.2 (not supported: see the README)
 #   bash scripts/test_compat.sh 4.5 -- tests/test_engine_export.py   # one version, some tests
 #
-# Venvs: $NIMBLE_COMPAT_VENVS/bpy45 etc. (default /work/venvs), created on first use; the
+# Venvs: $NIMBLE_COMPAT_VENVS/bpy45 etc. (default .venv-compat/ in the repository), created on first use; the
 # pinned requirements (requirements.txt without its bpy, requirements-build.txt) go in too. Prints one result line per version and exits
 # non-zero if any version fails.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-VENVS="${NIMBLE_COMPAT_VENVS:-/work/venvs}"
+VENVS="${NIMBLE_COMPAT_VENVS:-$PWD/.venv-compat}"
 declare -A WHEEL=([4.5]=4.5.18 [4.2]=4.2.23 [5.0]=5.0.1)
 versions=()
 while [[ $# -gt 0 && "$1" != "--" ]]; do versions+=("$1"); shift; done
