@@ -105,7 +105,7 @@ def cmd_render(a):
     devices.apply(scene, backend)
     tissues = f.tissues or (("skin",) if f.view == "skin" and not f.wrinkles else ds.TISSUES)
     hand = HandScene(scene, model_path=f.model, tissues=tissues, builder=builder, model=model,
-                     side=f.side or params.side or "right")
+                     side=f.side or params.side or "right", forearm_mm=f.forearm_mm)
     hand.set_params(**hand_parameters(f, params),
                     pose_aa=pose_aa)
     if f.wrinkles:

@@ -1,7 +1,7 @@
 """Build a NIMBLE hand with the packaged model and render one PNG headless (Cycles, CPU).
 
     .venv/bin/python scripts/render_demo.py [--out output/render_demo.png]
-        [--preset preview] [--size 512] [--hdri studio] [--samples N]
+        [--preset preview] [--size 512] [--hdri studio] [--samples N] [--forearm-mm 240]
 
 It runs the extension's command line on the bpy module (the plain-Python form of
 ``blender -b -c nimble_render render ...``) and prints where the PNG went.
@@ -27,6 +27,8 @@ def main(argv=None):
     ap.add_argument("--size", type=int, default=512)
     ap.add_argument("--hdri", default="studio")
     ap.add_argument("--samples", type=int, default=None)
+    ap.add_argument("--forearm-mm", type=float, default=240.0,
+                    help="forearm grown from the wrist (0 = the hand alone)")
     a = ap.parse_args(argv)
 
     packaged = ROOT / "nimble_addon" / "data" / "nimble_model.npz"
@@ -44,6 +46,8 @@ def main(argv=None):
             "--azimuth", "-60", "--elevation", "40", "--focal-mm", "60"]
     if a.samples:
         args += ["--samples", str(a.samples)]
+    if a.forearm_mm:  # the forearm is grown by the mesh builder (what dataset batches use)
+        args += ["--builder", "mesh", "--forearm-mm", str(a.forearm_mm)]
     code = ext.cli_main(args)
     if code == 0:
         print(f"rendered {Path(a.out).resolve()}")

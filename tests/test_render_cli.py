@@ -121,3 +121,26 @@ print(json.dumps({{"mods": [m.type for m in skin.modifiers],
     assert data is not None, res.stdout[-2000:] + res.stderr[-2000:]
     assert data["wrinkles"] and "CLOTH" in data["mods"]
     assert data["colliders"] == ["bone", "muscle"]
+
+
+def test_render_grows_a_forearm_with_the_mesh_builder(tmp_path):
+    out, blend = tmp_path / "arm.png", tmp_path / "arm.blend"
+    args = ("render", "--pose", "rest", "--out", out, "--resolution", "40", "40", "--samples", "1")
+    for bad in (("--forearm-mm", "150"), ("--forearm-mm", "5", "--builder", "mesh")):
+        res = run_cli(*args, *bad)
+        assert res.returncode == 2 and "--forearm-mm" in res.stderr, res.stderr[-2000:]
+        assert not out.exists()
+    res = run_cli(*args, "--builder", "mesh", "--forearm-mm", "150", "--blend", blend)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert out.is_file()
+    _, data = run_blender(f"""
+        import numpy as np
+        bpy.ops.wm.open_mainfile(filepath={str(blend)!r})
+        arms = [o for o in bpy.data.objects if o.name.endswith(" forearm")]
+        co = np.array([arms[0].matrix_world @ v.co for v in arms[0].data.vertices]
+                      if arms else [[0.0, 0.0, 0.0]])
+        print(json.dumps({{"forearms": len(arms),
+                          "extent_mm": float(np.ptp(co, axis=0).max() * 1000)}}))
+    """)
+    assert data is not None and data["forearms"] == 1, data
+    assert data["extent_mm"] > 140, data  # the exact reach is tests/test_forearm.py's

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ..constants import N_APPEARANCE_PCA, N_POSE_PCA, N_SHAPE_PCA
 from . import rules as R
-from .jobs import TISSUES, Job, read_table
+from .jobs import MIN_FOREARM_MM, TISSUES, Job, read_table
 from .rules import JobError, key
 
 #: |coefficient| of theta, beta and alpha: the largest a job can draw (scale 10 x truncate 10).
@@ -104,6 +104,8 @@ class RenderFlags:
     blend: str = key(None, R.Optional(R.Text(4096, what="a .blend path")),
                      doc="also save the scene as this .blend")
     device: str = key("auto", _job("device"), doc="Cycles device")
+    forearm_mm: float = key(0.0, _job("forearm_mm"),
+                            doc="forearm grown from the wrist (mm; mesh builder), 0 = none")
 
     def check(self):
         if Path(self.out).suffix.lower() != ".png":
@@ -115,6 +117,12 @@ class RenderFlags:
         if self.wrinkles and self.builder == "mesh":
             raise R.RuleError("--wrinkles needs the rig builder (the cloth runs on the rigged "
                               "skin); drop --builder mesh")
+        if self.forearm_mm and self.builder != "mesh":
+            raise R.RuleError("--forearm-mm needs --builder mesh (rig-built hands have no "
+                              "forearm)")
+        if 0 < self.forearm_mm < MIN_FOREARM_MM:
+            raise R.RuleError(f"--forearm-mm: expected 0 (none) or at least {MIN_FOREARM_MM}, "
+                              f"got {self.forearm_mm}")
         if self.wrinkles and self.tissues and not set(TISSUES) <= set(self.tissues):
             raise R.RuleError("--wrinkles: needs --tissues skin muscle bone (the cloth "
                               "collides with the muscles and bones)")
