@@ -15,6 +15,7 @@ import bpy
 
 from ..nimble_addon import capture as cap
 from ..nimble_addon import dataset as ds
+from ..nimble_addon import exr_passes
 
 _skin_mask = cap.skin_mask
 
@@ -24,6 +25,8 @@ def read_layers(path):
     EXR that Blender wrote (top row first)."""
     import OpenEXR
 
+    if bpy.app.version < (5, 0, 0):  # Blender 4.x writes one part: rewrite it as 5.x does
+        exr_passes.to_pass_parts(path)
     out = {"combined": None, "albedo": None, "index": None}
     with OpenEXR.File(str(path), separate_channels=True) as f:
         for part in f.parts:

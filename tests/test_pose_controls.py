@@ -133,9 +133,11 @@ def test_appearance_controls_regress_the_population():
     model = nimble_addon.load_model()
     assert reg is not None and reg.fits(model)
     # the population's α (projected from its regenerated maps) is standard-normal-like, as
-    # the α of the hands the PCA was fitted to must be: a check the projection is right
-    alpha = np.array([p["alpha"] for p in reg.population])
-    assert np.all(np.abs(alpha.mean(axis=0)) < 0.7) and np.all(alpha.std(axis=0) > 0.5)
+    # the α of the hands the PCA was fitted to must be: a check the projection is right. Only
+    # the leading components (99.9 % of the diffuse variance): the last ones hold fine
+    # per-hand detail that the 512² regeneration does not reproduce exactly.
+    alpha = np.array([p["alpha"] for p in reg.population])[:, :5]
+    assert np.all(np.abs(alpha.mean(axis=0)) < 0.3) and np.all(alpha.std(axis=0) > 0.7)
     # darker skin with the Fitzpatrick type, on the full-resolution map
     lum = [model.textures(reg.alpha([t, 40.0, 0.0]))["diffuse"][0].mean() for t in (1, 3.5, 6)]
     assert lum[0] > lum[1] > lum[2]
