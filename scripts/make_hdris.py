@@ -35,6 +35,8 @@ import numpy as np
 from PIL import Image  # a build requirement (requirements-build.txt)
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from nimble_addon.lighting import fibonacci_sphere  # noqa: E402 - after the path
 UNIT_CD_M2 = 10_000.0  # one pixel unit = 10 000 cd/m^2
 
 
@@ -250,14 +252,6 @@ MAPS = {"studio": make_studio, "outdoor": make_outdoor, "interior": make_interio
 
 
 # --------------------------------------------------------------------------- calibration
-def fibonacci_sphere(n):
-    i = np.arange(n) + 0.5
-    z = 1 - 2 * i / n
-    r = np.sqrt(1 - z * z)
-    phi = i * math.pi * (3 - math.sqrt(5))
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
-
-
 def planar_illuminance(img, normals):
     """Illuminance (lux) on planes facing each normal (N, 3), from the map (H, W, 3)."""
     h, w, _ = img.shape
