@@ -62,6 +62,10 @@ def pca_from_gram(zc, k):
     w, v = np.maximum(w[order], 0), v[:, order]
     kk = min(k, n - 1)
     comps = (v[:, :kk].T @ zc) / np.sqrt(np.maximum(w[:kk], 1e-30))[:, None]
+    # a fixed sign convention (an eigenvector's sign is arbitrary): each component's entries
+    # sum to <= 0, so a positive α lowers its map on average (diffuse α[0] > 0: darker skin,
+    # more melanin, like the Fitzpatrick scale)
+    comps *= np.where(comps.sum(1) > 0, -1.0, 1.0)[:, None]
     lam = w / (n - 1)
     if kk < k:
         comps = np.vstack([comps, np.zeros((k - kk, zc.shape[1]))])

@@ -21,16 +21,20 @@ from scipy import ndimage
 from . import relief as rf
 from . import spectral as sp
 
-#: Dorsal melanin and eumelanin share per type, chosen so that the model's dorsal colour falls
-#: in the measured CIELAB range of each ITA° class (Del Bino et al. 2006; Chardon et al. 1991):
-#: L* from ~74 (type I) down to ~33 (type VI) with a* 8-12 and b* 13-20. The share is a fitting
-#: parameter of this two-layer model (with the published absorption spectra alone, dark skin
-#: would come out grey, a* < 6), not a measured pheomelanin content.
-FITZPATRICK_MELANIN = ((0.018, 0.03), (0.03, 0.05), (0.05, 0.085), (0.085, 0.14),
-                       (0.14, 0.22), (0.22, 0.34))
+#: Dorsal melanin and eumelanin share per type, and the palm's melanin relative to the dorsum's,
+#: chosen so that each type's hand falls in its ITA° class (Chardon et al. 1991; Del Bino et al.
+#: 2006: > 55° I, 41-55 II, 28-41 III, 10-28 IV, -30-10 V, < -30 VI) measured as the dataset
+#: benchmark does (the median colour over the skin's vertices, palm included), with L* of that
+#: median from ~74 (type I) down to ~31 (type VI) and the dorsum of type VI at L* ~25-30. The
+#: types are spaced so that the population's first diffuse component is close to evenly
+#: filled: α ~ N(0, 1) then meets every type in roughly its population share. The eumelanin
+#: share is a fitting parameter of this two-layer model (with the published absorption spectra
+#: alone, dark skin would come out grey, a* < 6), not a measured pheomelanin content.
+FITZPATRICK_MELANIN = ((0.008, 0.015), (0.02, 0.036), (0.042, 0.065), (0.075, 0.11),
+                       (0.16, 0.26), (0.38, 0.56))
 EUMELANIN_RATIO = ((0.45, 0.6), (0.5, 0.65), (0.55, 0.7), (0.6, 0.72), (0.55, 0.68),
                    (0.45, 0.6))
-PALM_RATIO = ((0.6, 0.8), (0.55, 0.7), (0.4, 0.55), (0.3, 0.4), (0.18, 0.28), (0.14, 0.22))
+PALM_RATIO = ((0.6, 0.8), (0.55, 0.7), (0.4, 0.55), (0.3, 0.4), (0.22, 0.32), (0.28, 0.38))
 
 
 def _individual(rng, ftype, sex, age):
@@ -144,10 +148,27 @@ def _lut_lookup(lut, mel, blood, so2):
 
 
 # ---------------------------------------------------------------------------- maps
-#: Linear sRGB albedo of the lunula and of the nail's free edge (sRGB ~ (0.78, 0.71, 0.69) and
-#: (0.87, 0.83, 0.76)).
+#: Linear sRGB albedo of the nail keratin itself: the lunula's pale matrix (sRGB ~ (0.78,
+#: 0.71, 0.69)) and the free edge's ivory (sRGB ~ (0.85, 0.82, 0.76)), for type I.
 LUNULA_RGB = np.array([0.57, 0.46, 0.43])
-FREE_EDGE_RGB = np.array([0.73, 0.65, 0.54])
+FREE_EDGE_RGB = np.array([0.70, 0.64, 0.54])
+#: Per Fitzpatrick type (I..VI): the keratin's own brightness (the plate of dark skin carries a
+#: little melanin, so its free edge is greyish ivory rather than white) and how much of the
+#: skin beneath shows through the free edge (it is translucent, not paint).
+KERATIN_BRIGHTNESS = (1.0, 0.97, 0.9, 0.82, 0.72, 0.62)
+FREE_EDGE_TRANSLUCENCY = 0.25
+#: Melanin of the nail bed relative to the skin's, and its rise towards the plate's lateral and
+#: proximal borders on dark skin (the pinkish-brown bed darkens at its edges).
+NAIL_BED_MELANIN = 0.12
+NAIL_RIM_MELANIN = (0.0, 0.0, 0.4, 1.0, 1.8, 2.6)
+
+
+def nail_keratin_rgb(ftype):
+    """Linear sRGB (3,) of the lunula and of the free edge's keratin for a Fitzpatrick type."""
+    f = KERATIN_BRIGHTNESS[ftype - 1]
+    grey = np.array([1.0, 0.99, 0.97])  # the pigmented keratin loses a little of its warmth
+    return LUNULA_RGB * f, FREE_EDGE_RGB * f * (grey if ftype >= 4 else 1.0)
+
 
 def _spots(shape, texel_mm, mask, rng, density_per_mm2, radius_mm):
     """Blob layout: Gaussian spots of the given mm radius on mask texels, peak ~1."""
@@ -191,6 +212,13 @@ def vein_layer(an, mask):
     return v * w
 
 
+def nail_rim(nail, texel_mm):
+    """Weight (H, W) of the nail plate's outer ~1 mm (lateral and proximal borders)."""
+    tm = float(np.median(texel_mm))
+    inner = ndimage.gaussian_filter(nail, 0.8 / tm)
+    return nail * (1 - np.clip((inner - 0.55) / 0.35, 0, 1))
+
+
 @dataclass
 class Context:
     """Everything fixed across hands, at the map resolution."""
@@ -222,6 +250,7 @@ def build_context(raster, an, regions, seed=0):
         "crease": np.clip(-sum(layers[k] for k in rf.CREASE_LAYERS) / 0.22, 0, 1),
         "oil": [rf.sine_noise(an._pos, 30.0, n_terms=8, seed=50 + i) for i in range(3)],
         "pores": np.clip(-layers["pores"] / 0.028, 0, 1),
+        "nail_rim": nail_rim(regions["nail"], an.texel_mm[mask]),
     }
     fields = {k: ([raster.dilate(x).astype(np.float32) for x in v] if isinstance(v, list)
                   else raster.dilate(v).astype(np.float32)) for k, v in fields.items()}
@@ -244,7 +273,9 @@ def hand_maps(ctx, ind):
              + kn * np.log(ind["knuckle_ratio"]) + ind["mottle"] * fl["mottle1"]
              + ind["freckles"] * freck * np.log(3.0) + ind["age_spots"] * spots * np.log(2.6)
              + fl["crease"] * palm * np.log(1 + ind["crease_melanin"])
-             + fold * np.log(1.15) + nail * np.log(0.12))
+             + fold * np.log(1.15) + nail * np.log(NAIL_BED_MELANIN)
+             + fl["nail_rim"] * (1 - reg["free_edge"])
+             * np.log1p(NAIL_RIM_MELANIN[ind["fitzpatrick"] - 1]))
     # redness: knuckles, fingertips, palm, the nail folds
     log_b = (np.log(ind["blood"]) + r["pad"] * np.log(1.7) + palm * np.log(1.8)
              + r["fingertip"] * (1 - nail) * np.log(1.35) + fold * np.log(1.5)
@@ -259,11 +290,16 @@ def hand_maps(ctx, ind):
            + w_vein * _lut_lookup(colour_lut(ind, "vein"), m, b, s)
            + w_palm * _lut_lookup(colour_lut(ind, "palmar"), m, b, s)
            + w_nail * _lut_lookup(colour_lut(ind, "nail"), m, b, s))
-    # the lunula (pale, where the matrix shows through) and the free edge (opaque keratin,
-    # off-white whatever the skin type) replace the nail bed's colour
+    # the lunula (pale, where the matrix shows through) and the free edge (opaque, slightly
+    # translucent keratin: ivory over the skin beneath it, greyer on dark skin) replace the
+    # nail bed's colour
+    lunula_rgb, keratin_rgb = nail_keratin_rgb(ind["fitzpatrick"])
+    beneath = _lut_lookup(colour_lut(ind, "dorsal"), np.exp(np.log(m) - np.log(NAIL_BED_MELANIN)
+                                                            * nail[mask]), b, s)
+    free_rgb = (1 - FREE_EDGE_TRANSLUCENCY) * keratin_rgb + FREE_EDGE_TRANSLUCENCY * beneath
     w_lun = (0.55 * reg["lunula"][mask])[:, None]
-    w_free = (0.8 * reg["free_edge"][mask])[:, None]
-    rgb = (1 - w_lun - w_free) * rgb + w_lun * LUNULA_RGB + w_free * FREE_EDGE_RGB
+    w_free = (0.9 * reg["free_edge"][mask])[:, None]
+    rgb = (1 - w_lun - w_free) * rgb + w_lun * lunula_rgb + w_free * free_rgb
     rgb *= (1 - 0.05 * fl["crease"][mask])[:, None]  # cavities read a little darker
     lin = np.zeros(mask.shape + (3,))
     lin[mask] = rgb

@@ -222,6 +222,10 @@ def build_layers(raster, an, regions):
     creases = layer_palm_creases(an, raster.mask)
     flex = layer_flexion(an, sel)
     knuckle = layer_knuckle(an, sel, noise)
+    # the nail plate is smooth keratin: no pores, skin micro-wrinkles or knuckle folds on it
+    # (only its own faint longitudinal ridges)
+    skin = 1.0 - regions["nail"]
+    knuckle = knuckle * skin
     layers = {
         "crease_distal_transverse": creases["distal_transverse"],
         "crease_proximal_transverse": creases["proximal_transverse"],
@@ -229,8 +233,8 @@ def build_layers(raster, an, regions):
         "crease_wrist": creases["wrist_distal"] + creases["wrist_proximal"],
         "flexion_mcp": flex[0], "flexion_pip": flex[1], "flexion_dip": flex[2],
         "knuckle_mcp": knuckle[0], "knuckle_pip": knuckle[1], "knuckle_dip": knuckle[2],
-        "fine": layer_fine(an, pos, sel),
-        "pores": layer_pores(an, sel),
+        "fine": layer_fine(an, pos, sel) * skin,
+        "pores": layer_pores(an, sel) * skin,
         "prints": layer_prints(an, pos, sel),
         "nail": layer_nail(an, regions),
         "nail_ridges": layer_nail_ridges(an, pos, regions["nail"]),
