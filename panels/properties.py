@@ -8,7 +8,7 @@ from bpy.props import BoolProperty, FloatVectorProperty, StringProperty
 from ..nimble_addon.constants import N_APPEARANCE_PCA, N_POSE_PCA, N_SHAPE_PCA
 from ..nimble_addon.pose_controls import N_CONTROLS, VALUE_MAX, VALUE_MIN
 from ..rendering import material as skin_material
-from ..rendering import wrinkles
+from ..rendering import hair, wrinkles
 from ..rig import params
 from ..rig.util import tag_hand
 
@@ -49,6 +49,15 @@ def _wrinkles(self, context):
         wrinkles.set_wrinkles(arm, bool(self.use_wrinkles))
     except Exception as exc:  # noqa: BLE001 - an update callback must not raise
         print(f"NIMBLE: {arm.name}: could not toggle wrinkles: {exc}")
+    tag_hand(arm)
+
+
+def _hair(self, context):
+    arm = self.id_data
+    try:
+        hair.set_hair(arm, bool(self.hair))
+    except Exception as exc:  # noqa: BLE001 - an update callback must not raise
+        print(f"NIMBLE: {arm.name}: could not toggle the hair: {exc}")
     tag_hand(arm)
 
 
@@ -151,6 +160,12 @@ class NimbleHandProperties(bpy.types.PropertyGroup):
         name="Wrinkles",
         description="Pose-dependent skin wrinkles (rendering)",
         default=False, update=_wrinkles,
+    )
+    hair: BoolProperty(
+        name="Fine Hair",
+        description="Sparse fine hair on the back of the hand and the proximal phalanges "
+                    "(rendering)",
+        default=False, update=_hair,
     )
 
     @classmethod

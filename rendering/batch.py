@@ -25,6 +25,7 @@ from ..nimble_addon.distributed import workers as dworkers
 from ..nimble_addon.png_io import png_bytes
 from . import camera as rcam
 from . import devices as rdevices
+from . import hair as rhair
 from . import material as rmat
 from . import presets as rpresets
 from . import wrinkle_bake
@@ -187,6 +188,8 @@ class BatchRenderer:
             rwrinkles.enable_with_collision(hand.armature)  # baked before each render
         for tissue, obj in hand.meshes.items():
             obj.pass_index = HAND_PASS_STRIDE * k + TISSUE_PASS_INDEX[tissue]
+        if job.hair and "skin" in hand.meshes:
+            rhair.add_hair(hand.meshes["skin"], self.model, hand.alpha)
         if hand.forearm is not None:
             hand.forearm.obj.pass_index = HAND_PASS_STRIDE * k + FOREARM_PASS_INDEX
         hand.set_view(job.view)
@@ -249,6 +252,10 @@ class BatchRenderer:
                 hand.set_params(pose_aa=traj[frame], beta=h["beta"], alpha=h["alpha"],
                                 root_rotation=h["root_rotation"])
             hand.set_offset(h["offset"])
+            if self.job.hair and "skin" in hand.meshes:
+                if not rhair.has_hair(hand.meshes["skin"]):  # a new rig for the other side
+                    rhair.add_hair(hand.meshes["skin"], self.model, hand.alpha)
+                rhair.set_hair_alpha(hand.meshes["skin"], self.model, hand.alpha)
 
     def render_sample(self, index, frame=None, claim=None):
         """Render sample ``index`` (``frame`` of it for a sequence); returns (total seconds,

@@ -44,6 +44,7 @@ from ..rig import hand
 from ..rig.models import get_model
 from ..rig.nodes import new_node as _node
 from ..rig.util import hand_meshes
+from . import hair as rhair
 
 SKIN_IOR = 1.4
 FALLBACK_SKIN_SRGB = (0.80, 0.60, 0.50)  # when the model has no appearance space
@@ -383,6 +384,7 @@ def on_alpha_changed(armature):
     model = get_model(armature.nimble.model_path)
     alpha = np.asarray(armature.nimble.alpha, dtype=np.float64)
     mat = find_skin_material(skin)
+    rhair.set_hair_alpha(skin, model, alpha)
     if mat is None:
         t0 = time.perf_counter()
         setup_hand_materials(meshes, model, alpha=alpha, name=armature.name)

@@ -101,6 +101,7 @@ class Job:
                          doc="tissues to build; null = what the view and passes need")
     collision: bool = key(False, R.Bool(), doc="push skin out of the muscles")
     wrinkles: bool = key(False, R.Bool(), doc="cloth wrinkles on the skin (rig builder)")
+    hair: bool = key(False, R.Bool(), doc="fine hair on the dorsum and proximal phalanges")
     device: str = key("auto", R.Choice(DEVICE_CHOICES), digest=False,
                       doc="Cycles device (where, not what: not in the digest)")
     left_probability: float = key(0.5, R.Float(0, 1), doc="chance that a hand is a left hand")
