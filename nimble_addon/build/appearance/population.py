@@ -155,8 +155,11 @@ FREE_EDGE_RGB = np.array([0.70, 0.64, 0.54])
 #: Per Fitzpatrick type (I..VI): the keratin's own brightness (the plate of dark skin carries a
 #: little melanin, so its free edge is greyish ivory rather than white) and how much of the
 #: skin beneath shows through the free edge (it is translucent, not paint).
-KERATIN_BRIGHTNESS = (1.0, 0.97, 0.9, 0.82, 0.72, 0.62)
-FREE_EDGE_TRANSLUCENCY = 0.25
+KERATIN_BRIGHTNESS = (1.0, 0.95, 0.86, 0.74, 0.6, 0.5)
+FREE_EDGE_TRANSLUCENCY = 0.35
+#: How far the lunula's colour replaces the nail bed's (it is a faint crescent, mostly hidden
+#: under the proximal fold on the long fingers).
+LUNULA_OPACITY = 0.35
 #: Melanin of the nail bed relative to the skin's, and its rise towards the plate's lateral and
 #: proximal borders on dark skin (the pinkish-brown bed darkens at its edges).
 NAIL_BED_MELANIN = 0.12
@@ -297,7 +300,7 @@ def hand_maps(ctx, ind):
     beneath = _lut_lookup(colour_lut(ind, "dorsal"), np.exp(np.log(m) - np.log(NAIL_BED_MELANIN)
                                                             * nail[mask]), b, s)
     free_rgb = (1 - FREE_EDGE_TRANSLUCENCY) * keratin_rgb + FREE_EDGE_TRANSLUCENCY * beneath
-    w_lun = (0.55 * reg["lunula"][mask])[:, None]
+    w_lun = (LUNULA_OPACITY * reg["lunula"][mask])[:, None]
     w_free = (0.9 * reg["free_edge"][mask])[:, None]
     rgb = (1 - w_lun - w_free) * rgb + w_lun * lunula_rgb + w_free * free_rgb
     rgb *= (1 - 0.05 * fl["crease"][mask])[:, None]  # cavities read a little darker
