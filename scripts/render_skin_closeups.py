@@ -4,6 +4,7 @@ chosen by the ITA angle of the mean albedo: Fitzpatrick I, III and VI), with the
 
     .venv/bin/python scripts/render_skin_closeups.py --out /tmp/closeups [--model M.npz]
         [--size 320] [--samples 48] [--sheet docs/images/skin_closeups.jpg]
+        [--views nails,palm,knuckles,pores] [--hair]
 
 Each tile is framed on a part of the skin (``rendering.camera.frame_hand`` on those vertices).
 """
@@ -83,13 +84,21 @@ def main(argv=None):
     ap.add_argument("--samples", type=int, default=48)
     ap.add_argument("--sheet", type=Path)
     ap.add_argument("--forearm-mm", type=float, default=240.0)
+    ap.add_argument("--views", default=",".join(VIEWS), help="comma-separated subset of "
+                    + ", ".join(VIEWS))
+    ap.add_argument("--hair", action="store_true", help="with the fine hair (rendering/hair.py)")
     a = ap.parse_args(argv)
+    views = [v for v in a.views.split(",") if v]
+    if not views or any(v not in VIEWS for v in views):
+        print(f"error: --views: choose from {', '.join(VIEWS)}", file=sys.stderr)
+        return 2
     from run_cli import load_extension
 
     ext = load_extension()
     import bpy
     from nimble_hand.nimble_addon import MODEL_TO_BLENDER
     from nimble_hand.rendering import camera as rcam
+    from nimble_hand.rendering import hair as rhair
     from nimble_hand.rendering import presets as rpresets
     from nimble_hand.rendering import world as rworld
     from nimble_hand.rendering.batch import _save_png, clear_scene
@@ -101,6 +110,8 @@ def main(argv=None):
     rpresets.apply_preset(scene, "dataset", resolution=(a.size, a.size), samples=a.samples)
     model = load_model_for(a.model)
     hand = HandScene(scene, model=model, tissues=("skin",), builder="mesh", forearm_mm=a.forearm_mm)
+    if a.hair:
+        rhair.add_hair(hand.meshes["skin"], model)
     a.out.mkdir(parents=True, exist_ok=True)
     M = np.asarray(MODEL_TO_BLENDER)
     tiles = []
@@ -110,8 +121,9 @@ def main(argv=None):
         hand.set_params(
             pose_aa=np.zeros((20, 3)), beta=np.zeros(20), alpha=alpha, root_rotation=np.zeros(3)
         )
+        rhair.set_hair_alpha(hand.meshes["skin"], model, alpha)
         out = hand._out
-        for view in VIEWS:
+        for view in views:
             idx, direction = view_points(model, out, view)
             rworld.setup_world(scene, "studio", 30.0, 1.0)
             pts = out.skin_v[0][idx] @ M[:3, :3].T / 1.0 + M[:3, 3]
@@ -143,11 +155,11 @@ def main(argv=None):
         from PIL import Image, ImageDraw
 
         s = a.size
-        sheet = Image.new("RGB", (s * len(VIEWS), s * len(TYPES)), "white")
+        sheet = Image.new("RGB", (s * len(views), s * len(TYPES)), "white")
         for k, (label, view, path) in enumerate(tiles):
             im = Image.open(path).convert("RGB")
             ImageDraw.Draw(im).text((6, 4), f"{label} {view}", fill=(255, 255, 255))
-            sheet.paste(im, ((k % len(VIEWS)) * s, (k // len(VIEWS)) * s))
+            sheet.paste(im, ((k % len(views)) * s, (k // len(views)) * s))
         sheet.save(a.sheet, quality=85)
         print(a.sheet)
     return 0
