@@ -95,3 +95,77 @@ def test_packaged_creases_on_dark_appearances(geometry):
         diff = _downsample(model.textures(alpha)["diffuse"][0], RES)
         c = contrast.feature_contrast(diff, masks)
         assert c["crease"] >= 0.5, (alpha, c)
+
+
+def test_nail_plates_carry_no_skin_micro_relief(geometry):
+    """Pores, fine wrinkles and knuckle folds stop at the nail plate (only its own ridges)."""
+    from nimble_addon.build.appearance import relief as rf
+
+    r, an, regions, masks = geometry
+    layers = rf.build_layers(r, an, regions)
+    plate = (regions["nail"] > 0.999) & r.mask
+    skin = (regions["dorsum"] > 0.9) & (regions["nail"] < 0.01) & r.mask
+    assert plate.sum() > 50
+    # (the fine wrinkles and the nail's own ridges fade out at RES², unaliased)
+    for name in ("pores", "knuckle_dip"):
+        on_skin = np.abs(layers[name][skin]).max()
+        assert on_skin > 1e-4, name  # they are on the skin
+        assert np.abs(layers[name][plate]).max() < 0.01 * on_skin, name  # not on the plate
+
+
+def _luminance(srgb, mask):
+    from nimble_addon.build.appearance import spectral as sp
+
+    return float(sp.luminance(sp.srgb_decode(np.asarray(srgb, np.float64)[mask])).mean())
+
+
+def test_free_edge_is_lighter_than_the_skin_and_greyer_on_dark_skin(geometry,
+                                                                    darkest_and_lightest):
+    r, an, regions, masks = geometry
+    free = (regions["free_edge"] > 0.8) & r.mask
+    y = {k: (_luminance(m["diffuse"], free), _luminance(m["diffuse"], masks["nail_skin"]))
+         for k, m in darkest_and_lightest.items()}
+    for kind, (y_free, y_skin) in y.items():
+        assert y_free > y_skin, kind
+        spec = darkest_and_lightest[kind]["spec"][..., 0]
+        core = masks["nail"]
+        assert spec[core].std() < 0.02, kind  # the plate's gloss carries no pore pattern
+    assert y["dark"][0] < 0.8 * y["light"][0]  # ivory-grey keratin, not paper white
+
+
+def test_each_type_of_the_population_falls_in_its_ita_class(geometry):
+    """The population's hands, classified like the dataset benchmark (ITA° of the median
+    colour over the skin's vertices), land in their own Fitzpatrick class or next to it,
+    most in their own."""
+    from nimble_addon import hair
+
+    r, an, regions, masks = geometry
+    model = load_model()
+    u, v = np.asarray(model.skin_uv).T
+    rows = np.clip(np.round((1 - v) * (RES - 1)).astype(int), 0, RES - 1)
+    cols = np.clip(np.round(u * (RES - 1)).astype(int), 0, RES - 1)
+    people = pop.sample_population(42, 0)
+    ctx = pop.build_context(r, an, regions, 0)
+    own = 0
+    for ind in people:
+        d = pop.hand_maps(ctx, ind)["diffuse"][rows, cols].astype(np.float64)
+        lab = hair._srgb_to_lab(np.median(d, axis=0))
+        ita = np.degrees(np.arctan2(lab[0] - 50.0, lab[2]))
+        t = next((c for bound, c in hair.ITA_CLASSES if ita > bound), 6)
+        assert abs(t - ind["fitzpatrick"]) <= 1, (ind["fitzpatrick"], ita)
+        own += t == ind["fitzpatrick"]
+    assert own >= 0.8 * len(people)
+
+
+def test_default_alpha_sampling_meets_every_type(geometry):
+    """α as the dataset draws it (the default job) meets every Fitzpatrick class in a
+    share not far from the population's one in six."""
+    from nimble_addon import hair
+    from nimble_addon.dataset import jobs, sampling
+
+    model = load_model()
+    job = jobs.parse_job({"samples": 300, "seed": 0})
+    types = [hair.skin_type(model, sampling.draw_sample(job, i, ["studio"])["alpha"])
+             for i in range(300)]
+    share = np.bincount(types, minlength=7)[1:] / len(types)
+    assert share.min() >= 0.06 and share.max() <= 0.35, share

@@ -10,20 +10,26 @@ def _to_u8(img):
     return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 
+def _save_doc_png(img, path):
+    """Save a uint8 RGB image as a 256-colour PNG (small enough for the docs)."""
+    from PIL import Image
+
+    im = Image.fromarray(img).quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.NONE)
+    im.save(path, optimize=True)
+
+
 def _shrink(img, size):
     from PIL import Image
 
     return np.asarray(Image.fromarray(_to_u8(img)).resize((size, size), Image.LANCZOS))
 
 
-def contact_sheet(space, path, n=12, seed=7, tile=384, cols=4):
-    from PIL import Image
-
+def contact_sheet(space, path, n=12, seed=7, tile=230, cols=4):
     rng = np.random.default_rng(seed)
     alpha = rng.standard_normal((n, space.basis.shape[0]))
     tiles = [_shrink(space.evaluate(alpha[i: i + 1])[0], tile) for i in range(n)]
     rows = [np.concatenate(tiles[r * cols:(r + 1) * cols], 1) for r in range(n // cols)]
-    Image.fromarray(np.concatenate(rows, 0)).save(path, optimize=True)
+    _save_doc_png(np.concatenate(rows, 0), path)
 
 
 def loo_plot(report, path):
@@ -53,10 +59,8 @@ def loo_plot(report, path):
     plt.close(fig)
 
 
-def population_sheet(cdir, people, path, tile=256):
+def population_sheet(cdir, people, path, tile=128):
     """The 42 population diffuse maps, ordered by Fitzpatrick type (rows) and age (columns)."""
-    from PIL import Image
-
     order = sorted(range(len(people)), key=lambda i: (people[i]["fitzpatrick"], people[i]["age"]))
     tiles = []
     for i in order:
@@ -66,14 +70,12 @@ def population_sheet(cdir, people, path, tile=256):
     while len(tiles) % cols:
         tiles.append(np.zeros_like(tiles[0]))
     rows = [np.concatenate(tiles[r * cols:(r + 1) * cols], 1) for r in range(len(tiles) // cols)]
-    Image.fromarray(np.concatenate(rows, 0)).save(path, optimize=True)
+    _save_doc_png(np.concatenate(rows, 0), path)
 
 
-def maps_figure(space_by_map, path, tile=512):
-    from PIL import Image
-
+def maps_figure(space_by_map, path, tile=384):
     tiles = [_shrink(space_by_map[m].mean, tile) for m in ("diffuse", "normal", "spec")]
-    Image.fromarray(np.concatenate(tiles, 1)).save(path, optimize=True)
+    _save_doc_png(np.concatenate(tiles, 1), path)
 
 
 def write_all(textures, report, people, cdir, mask, out_dir):
