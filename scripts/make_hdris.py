@@ -1,10 +1,11 @@
 """Build the add-on's HDR environment maps (``hdri/*.exr`` + ``hdri/hdri.json``), reproducibly.
 
 Radiance is synthesized in numpy from physical values and written as half-float RGB EXR (ZIP)
-with OpenEXR; colours are computed with colour-science (chromaticity -> linear Rec.709, the
-working space of Blender's default colour management). Pixel values are luminance in units of
-10 000 cd/m^2 (so the sun disc still fits in half floats); ``hdri.json`` gives each map a
-``strength`` that exposes it like the others (see ``calibrated_strength``).
+with OpenEXR; colours come from ``nimble_addon.colour``, as the scene lamps' do (chromaticity and
+colour temperature -> linear Rec.709, the working space of Blender's default colour management).
+Pixel values are luminance in units of 10 000 cd/m^2 (so the sun disc still fits in half floats);
+``hdri.json`` gives each map a ``strength`` that exposes it like the others (see
+``calibrated_strength``).
 
     .venv/bin/python scripts/make_hdris.py            # writes hdri/
     .venv/bin/python scripts/make_hdris.py --check    # rebuilds in memory, compares
@@ -28,7 +29,6 @@ import argparse
 import json
 import math
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -36,36 +36,9 @@ from PIL import Image  # a build requirement (requirements-build.txt)
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from nimble_addon.lighting import fibonacci_sphere  # noqa: E402 - after the path
+from nimble_addon.colour import cct_rgb, xy_to_linear_rgb  # noqa: E402 - after the path
+from nimble_addon.lighting import fibonacci_sphere  # noqa: E402
 UNIT_CD_M2 = 10_000.0  # one pixel unit = 10 000 cd/m^2
-
-
-def _colour():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        import colour
-    return colour
-
-
-def xy_to_rgb(xy):
-    """CIE xy chromaticity (..., 2) -> linear Rec.709 RGB (..., 3) with luminance Y = 1."""
-    colour = _colour()
-    xy = np.asarray(xy, dtype=np.float64)
-    xyz = colour.xy_to_XYZ(xy)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        rgb = colour.XYZ_to_RGB(xyz, "sRGB", apply_cctf_encoding=False)
-    return rgb
-
-
-def cct_rgb(kelvin):
-    """Linear Rec.709 colour (Y = 1) of a light of correlated colour temperature ``kelvin``."""
-    colour = _colour()
-    if kelvin >= 4000:
-        xy = colour.temperature.CCT_to_xy_CIE_D(kelvin)
-    else:
-        xy = colour.temperature.CCT_to_xy(kelvin, method="Kang 2002")
-    return np.clip(xy_to_rgb(xy), 0, None)
 
 
 def directions(width, height):
@@ -178,7 +151,7 @@ def make_outdoor(width, height, sun_azimuth=60.0, sun_elevation=35.0, turbidity=
     Y = dist(cY, Yz)
     x = dist(cx, xz)
     y = dist(cy, yz)
-    sky = xy_to_rgb(np.stack([x, y], axis=-1)) * (Y / UNIT_CD_M2)[..., None]
+    sky = xy_to_linear_rgb(np.stack([x, y], axis=-1)) * (Y / UNIT_CD_M2)[..., None]
     sky = np.clip(sky, 0, None)
     up = z > 0
     # Sun: direct normal illuminance by air mass (Kasten & Young 1989), E0 = 128 klx.
