@@ -24,6 +24,7 @@ import numpy as np
 
 from .constants import BONE_HEAD_JOINT, BONE_TAIL_JOINT, N_BONES
 from .forward import kinematic_chain
+from .pose_files import read_pose_file
 from .rotations import aa_to_matrix
 
 FINGERS = ("index", "middle", "ring", "little")
@@ -394,54 +395,11 @@ MAX_POSE_DRAWS = 1000
 
 
 def load_pose_file(path):
-    """Poses from a ``.json`` or ``.npz`` file -> ("theta", (N, 30)) or ("pose_aa", (N, 20, 3)).
-
-    JSON: {"theta": [[30 numbers], ...]} or {"pose_aa": [[[3], x20], ...]} or a plain list of
-    such rows (30 numbers = θ, 60 or 20 × 3 = per-bone axis-angles). NPZ: an array ``theta``
-    or ``pose_aa``. Raises ValueError naming the problem."""
-    import json
-    from pathlib import Path
-
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"pose file {str(p)!r} not found")
-    try:
-        if p.suffix.lower() == ".json":
-            data = json.loads(p.read_text())
-        elif p.suffix.lower() == ".npz":
-            with np.load(p, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        else:
-            raise ValueError(f"pose file {str(p)!r}: expected .json or .npz")
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"pose file {str(p)!r}: cannot read it ({exc})") from None
-    if isinstance(data, dict):
-        keys = [k for k in ("theta", "pose_aa") if k in data]
-        if len(keys) != 1:
-            raise ValueError(f"pose file {str(p)!r}: expected exactly one of 'theta' or "
-                             f"'pose_aa', got keys {sorted(data)}")
-        kind, arr = keys[0], data[keys[0]]
-    else:
-        kind, arr = None, data
-    try:
-        arr = np.asarray(arr, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"pose file {str(p)!r}: the poses are not a numeric array") from None
-    if arr.ndim == 1:
-        arr = arr[None]
-    n = arr.shape[0]
-    if kind is None:
-        kind = "theta" if arr.reshape(n, -1).shape[1] == 30 else "pose_aa"
-    if kind == "theta" and arr.shape[1:] != (30,):
-        raise ValueError(f"pose file {str(p)!r}: theta must be (N, 30), got {arr.shape}")
-    if kind == "pose_aa":
-        if arr.reshape(n, -1).shape[1] != 60:
-            raise ValueError(f"pose file {str(p)!r}: pose_aa must be (N, 20, 3) or (N, 60), "
-                             f"got {arr.shape}")
-        arr = arr.reshape(n, 20, 3)
-    if n == 0 or not np.isfinite(arr).all():
-        raise ValueError(f"pose file {str(p)!r}: no poses, or NaN/inf values")
-    return kind, arr
+    """Poses of a pose file (``pose_files.read_pose_file``: ``.json`` or ``.npz``) as the batch
+    uses them -> ("theta", (N, 30)) or ("pose_aa", (N, 20, 3)). Raises ValueError naming the
+    problem."""
+    poses = read_pose_file(path)
+    return ("theta", poses.theta) if poses.pose_aa is None else ("pose_aa", poses.pose_aa)
 
 
 class PoseSource:

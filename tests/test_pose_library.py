@@ -39,6 +39,27 @@ def test_pose_file_round_trip_and_inputs(tmp_path):
     assert np.allclose(got.root, [[0.1, 0.2, 0.3]])
 
 
+def test_one_reader_serves_the_batch_and_the_sequences(tmp_path):
+    from nimble_addon.dataset import sequences
+    from nimble_addon.pose_limits import load_pose_file
+
+    rng = np.random.default_rng(4)
+    aa, theta = rng.normal(size=(3, 20, 3)) * 0.3, rng.normal(size=(2, 30))
+    (tmp_path / "rows.json").write_text(json.dumps(aa.reshape(3, 60).tolist()))
+    (tmp_path / "theta.json").write_text(json.dumps(theta.tolist()))
+    got = pose_files.read_pose_file(tmp_path / "rows.json")
+    assert np.allclose(got.pose_aa, aa) and got.theta is None
+    got = pose_files.read_pose_file(tmp_path / "theta.json")
+    assert np.allclose(got.theta, theta) and got.pose_aa is None
+    kind, poses = load_pose_file(tmp_path / "rows.json")
+    assert kind == "pose_aa" and np.array_equal(poses, pose_files.read_pose_file(
+        tmp_path / "rows.json").pose_aa)
+    assert np.array_equal(sequences.load_pose_file(tmp_path / "rows.json"), poses)
+    assert load_pose_file(tmp_path / "theta.json")[0] == "theta"
+    with pytest.raises(ValueError, match="pose_file.*two poses"):
+        sequences.load_pose_file(tmp_path / "theta.json")  # a sequence needs rotations
+
+
 @pytest.mark.parametrize("content, match", [
     ({"pose_aa": [[0, 0, 0]] * 19}, "shape"),
     ({"nothing": 1}, "no rotations"),

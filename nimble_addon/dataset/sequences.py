@@ -6,18 +6,16 @@ every converter reads frames like stills. Trajectories (``trajectory_pose_aa``):
 
 - ``prior``: from the hand's drawn pose to a second pose drawn from the same prior;
 - ``presets``: from one pose of the model's library to another (chosen at random);
-- ``pose_file``: the per-frame poses of a file (JSON or .npz with ``pose_aa`` (T, 20, 3));
+- ``pose_file``: the per-frame poses of a pose file (``nimble_addon.pose_files``);
 
 between two poses every bone's rotation is slerped (constant angular speed). The root
 rotation stays the hand's drawn one: the camera sees the hand move, not turn away.
 """
 
-import json
-from pathlib import Path
-
 import numpy as np
 
-from ..constants import N_BONES, N_POSE_PCA
+from ..constants import N_POSE_PCA
+from ..pose_files import read_pose_file
 from ..rotations import aa_to_quat, quat_to_aa, slerp
 from .rules import JobError
 
@@ -30,26 +28,16 @@ def frame_id(sample_id, frame):
 
 
 def load_pose_file(path):
-    """(T, 20, 3) per-frame pose axis-angles from a JSON ({"pose_aa": ...}) or .npz file.
-    JobError naming the problem."""
-    p = Path(path).expanduser()
-    if not p.is_file():
-        raise JobError(f"'pose_file': {p}: not found")
+    """(T, 20, 3) per-frame pose axis-angles of a pose file (``pose_files.read_pose_file``,
+    with ``pose_aa`` or ``quaternions``; T >= 2). JobError naming the problem."""
     try:
-        if p.suffix.lower() == ".npz":
-            with np.load(p, allow_pickle=False) as f:
-                poses = np.asarray(f["pose_aa"], dtype=np.float64)
-        else:
-            poses = np.asarray(json.loads(p.read_text())["pose_aa"], dtype=np.float64)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise JobError(f"'pose_file': {p}: expected 'pose_aa' (T, 20, 3) in a .json or "
-                       f".npz file ({exc})") from None
-    if poses.ndim != 3 or poses.shape[1:] != (N_BONES, 3) or len(poses) < 2:
-        raise JobError(f"'pose_file': {p}: expected pose_aa of shape (T >= 2, 20, 3), got "
-                       f"{poses.shape}")
-    if not np.all(np.isfinite(poses)):
-        raise JobError(f"'pose_file': {p}: pose_aa holds NaN or infinite values")
-    return poses
+        poses = read_pose_file(path)
+    except ValueError as exc:
+        raise JobError(f"'pose_file': {exc}") from None
+    if poses.pose_aa is None or len(poses) < 2:
+        raise JobError(f"'pose_file': {path}: expected at least two poses as 'pose_aa' "
+                       f"(T, 20, 3) or 'quaternions' (T, 20, 4)")
+    return poses.pose_aa
 
 
 def n_frames(job):
