@@ -219,14 +219,9 @@ def soft_tissue_thickness(tpl):
                 "max": round(float(np.max(v)), 2)} for k, v in rows.items()}
 
 
-def template_report(tpl):
-    """Counts, closedness/orientation per part, volumes, tet quality, hand length and breadth."""
-    from .template_parts import geom
-
-    bone_v, mus_v, skin_v = split(tpl)
-    rep = {}
+def _counts(tpl, bone_v, mus_v, skin_v):
     bp, mg = tpl["bone_part"], tpl["muscle_group"]
-    rep["counts"] = {
+    return {
         "bone": {"parts": int(bp.max() + 1), "vertices": len(bone_v), "faces": len(tpl["bone_f"])},
         "muscle": {
             "groups": int(mg.max() + 1),
@@ -242,19 +237,37 @@ def template_report(tpl):
         },
         "all_vertices": len(tpl["vert"]),
     }
+
+
+def _part_faces(tpl):
+    """([bone faces of part b] * 20, [muscle faces of group g] * 7), indexing each tissue's own
+    vertices."""
+    bf_part = tpl["bone_part"][tpl["bone_f"][:, 0]]
+    mf_group = tpl["muscle_group"][tpl["muscle_f"][:, 0]]
+    return ([tpl["bone_f"][bf_part == b] for b in range(20)],
+            [tpl["muscle_f"][mf_group == g] for g in range(7)])
+
+
+def _bone_parts(bone_v, bone_faces):
+    """{bone name: closed, oriented, volume} per bone part."""
+    from .template_parts import geom
+
     parts = {}
-    bf_part = bp[tpl["bone_f"][:, 0]]
-    for b in range(20):
-        F = tpl["bone_f"][bf_part == b]
+    for b, F in enumerate(bone_faces):
         closed, oriented = geom.edge_manifold_report(F)
         parts[BONE_NAMES[b]] = {"closed": closed, "oriented": oriented,
                                 "volume_mm3": round(geom.signed_volume(bone_v, F), 1)}
-    rep["bones"] = parts
-    groups = {}
-    mf_group = mg[tpl["muscle_f"][:, 0]]
+    return parts
+
+
+def _muscle_groups(tpl, mus_v, muscle_faces):
+    """{group name: closed, oriented, components, volumes, vertices} per muscle group."""
+    from .template_parts import geom
+
+    mg = tpl["muscle_group"]
     mt_group = mg[tpl["muscle_tets"][:, 0]]
-    for g in range(7):
-        F = tpl["muscle_f"][mf_group == g]
+    groups = {}
+    for g, F in enumerate(muscle_faces):
         closed, oriented = geom.edge_manifold_report(F)
         T = tpl["muscle_tets"][mt_group == g]
         groups[MUSCLE_GROUP_NAMES[g]] = {
@@ -264,96 +277,135 @@ def template_report(tpl):
             "tet_volume_mm3": round(float(geom.tet_volumes(mus_v, T).sum()), 1),
             "vertices": int((mg == g).sum()),
         }
-    rep["muscles"] = groups
+    return groups
+
+
+def _skin_surface(tpl, skin_v):
+    from .template_parts import geom
+
     closed, oriented = geom.edge_manifold_report(tpl["skin_f"])
-    rep["skin"] = {
+    return {
         "closed": closed,
         "oriented": oriented,
         "volume_mm3": round(geom.signed_volume(skin_v, tpl["skin_f"]), 1),
         "tet_volume_mm3": round(float(geom.tet_volumes(skin_v, tpl["skin_tets"]).sum()), 1),
         "uv_coords": len(tpl["skin_uv"]),
     }
-    for name, V, T in (("muscle", mus_v, tpl["muscle_tets"]), ("skin", skin_v, tpl["skin_tets"])):
-        vol = geom.tet_volumes(V, T)
-        da = geom.tet_dihedral_angles(V, T)
-        rep[f"{name}_tets"] = {
-            "count": len(T),
-            "inverted": int((vol <= 0).sum()),
-            "min_dihedral_deg": round(float(da.min()), 2),
-            "max_dihedral_deg": round(float(da.max()), 2),
-            "pct_min_dihedral_below_10deg": round(float((da.min(1) < 10).mean() * 100), 2),
-        }
-    sv = skin_v[tpl["skin_v_surface_mask"]]
-    SF = tpl["skin_f"]
-    rep["inside_skin"] = {
+
+
+def _tet_quality(V, T):
+    """Count, inverted tets and dihedral angles of a tet mesh."""
+    from .template_parts import geom
+
+    vol = geom.tet_volumes(V, T)
+    da = geom.tet_dihedral_angles(V, T)
+    return {
+        "count": len(T),
+        "inverted": int((vol <= 0).sum()),
+        "min_dihedral_deg": round(float(da.min()), 2),
+        "max_dihedral_deg": round(float(da.max()), 2),
+        "pct_min_dihedral_below_10deg": round(float((da.min(1) < 10).mean() * 100), 2),
+    }
+
+
+def _containment(tpl, bone_v, mus_v, sv, bone_faces, muscle_faces):
+    """Vertices of one tissue inside another (winding numbers): bones and muscles in the skin,
+    bones in muscles, muscles in other groups and in bones."""
+    from .template_parts import geom
+
+    SF, mg = tpl["skin_f"], tpl["muscle_group"]
+    rep = {"inside_skin": {
         "bone_vertices_outside": int((~geom.inside(bone_v, sv, SF)).sum()),
         "muscle_vertices_outside": int((~geom.inside(mus_v, sv, SF)).sum()),
-    }
+    }}
     inside_m = np.zeros(len(bone_v), bool)
-    for g in range(7):
-        F = tpl["muscle_f"][mf_group == g]
+    for F in muscle_faces:
         inside_m |= geom.inside(bone_v, mus_v, F)
     rep["bone_vertices_inside_muscle"] = int(inside_m.sum())
-    # muscle vertex inside another group or a bone
     cross = 0
     for g in range(7):
         sel = mg == g
         for h in range(7):
             if h != g:
-                cross += int(geom.inside(mus_v[sel], mus_v, tpl["muscle_f"][mf_group == h]).sum())
+                cross += int(geom.inside(mus_v[sel], mus_v, muscle_faces[h]).sum())
     rep["muscle_vertices_inside_other_group"] = cross
     in_bone = np.zeros(len(mus_v), bool)
-    for b in range(20):
-        in_bone |= geom.inside(mus_v, bone_v, tpl["bone_f"][bf_part == b])
+    for F in bone_faces:
+        in_bone |= geom.inside(mus_v, bone_v, F)
     rep["muscle_vertices_inside_bone"] = int(in_bone.sum())
-    # exact solid intersections (manifold3d booleans), mm³
-    try:
-        bones = [geom.to_manifold(bone_v, tpl["bone_f"][bf_part == b]) for b in range(20)]
-        groups = [geom.to_manifold(mus_v, tpl["muscle_f"][mf_group == g]) for g in range(7)]
-        def name(keys, i, j):
-            return f"{keys[0][i]}/{keys[1][j]}"
+    return rep
 
-        rep["intersection_volume_mm3"] = {
-            "bone_bone": {
-                name((BONE_NAMES, BONE_NAMES), i, j): round(v, 4)
-                for (i, j), v in geom.pairwise_intersection_volumes(bones).items()
-            },
-            "muscle_muscle": {
-                name((MUSCLE_GROUP_NAMES, MUSCLE_GROUP_NAMES), i, j): round(v, 4)
-                for (i, j), v in geom.pairwise_intersection_volumes(groups).items()
-            },
-            "muscle_bone": {
-                name((MUSCLE_GROUP_NAMES, BONE_NAMES), i, j): round(v, 4)
-                for (i, j), v in geom.pairwise_intersection_volumes(groups, bones).items()
-            },
-        }
+
+def _intersection_volumes(bone_v, mus_v, bone_faces, muscle_faces):
+    """Exact solid intersections (manifold3d booleans) in mm³ per pair of parts, or None
+    without manifold3d."""
+    from .template_parts import geom
+
+    try:
+        bones = [geom.to_manifold(bone_v, F) for F in bone_faces]
+        groups = [geom.to_manifold(mus_v, F) for F in muscle_faces]
     except ImportError:
-        rep["intersection_volume_mm3"] = None
-    # tissue thickness (skin to bone), min per bone
-    d = np.sqrt(geom.closest_points(bone_v, sv, SF)[0])
-    rep["min_bone_to_skin_mm"] = {
-        BONE_NAMES[b]: round(float(d[bp == b].min()), 2) for b in range(20)
+        return None
+
+    def table(keys, solids, others=None):
+        pairs = geom.pairwise_intersection_volumes(solids, *([others] if others else []))
+        return {f"{keys[0][i]}/{keys[1][j]}": round(v, 4) for (i, j), v in pairs.items()}
+
+    return {
+        "bone_bone": table((BONE_NAMES, BONE_NAMES), bones),
+        "muscle_muscle": table((MUSCLE_GROUP_NAMES, MUSCLE_GROUP_NAMES), groups),
+        "muscle_bone": table((MUSCLE_GROUP_NAMES, BONE_NAMES), groups, bones),
     }
-    dm = np.sqrt(geom.closest_points(mus_v, sv, SF)[0])
+
+
+def _rig_summary(tpl, bone_v):
+    """Joint regressor error, skinning weight ranges, attachments, segment lengths."""
+    jr = tpl["jreg_bone"] @ bone_v
+    sw = tpl["all_sw"]
+    return {
+        "jreg_max_error_mm": float(np.abs(jr - tpl["joints"]).max()),
+        "weights": {
+            "min": float(sw.min()),
+            "max_row_sum_error": float(np.abs(sw.sum(1) - 1).max()),
+            "max_influences": int((sw > 0).sum(1).max()),
+        },
+        "attachments": int(len(tpl["attach_vertex"])),
+        "joint_segment_lengths_mm": {
+            f"{JOINT_PARENTS[j]}-{j}": round(
+                float(np.linalg.norm(tpl["joints"][j] - tpl["joints"][JOINT_PARENTS[j]])), 1
+            )
+            for j in range(1, 25)
+        },
+    }
+
+
+def template_report(tpl):
+    """Counts, closedness/orientation per part, volumes, tet quality, hand length and breadth."""
+    from .template_parts import geom
+
+    bone_v, mus_v, skin_v = split(tpl)
+    bone_faces, muscle_faces = _part_faces(tpl)
+    sv = skin_v[tpl["skin_v_surface_mask"]]
+    rep = {"counts": _counts(tpl, bone_v, mus_v, skin_v),
+           "bones": _bone_parts(bone_v, bone_faces),
+           "muscles": _muscle_groups(tpl, mus_v, muscle_faces),
+           "skin": _skin_surface(tpl, skin_v),
+           "muscle_tets": _tet_quality(mus_v, tpl["muscle_tets"]),
+           "skin_tets": _tet_quality(skin_v, tpl["skin_tets"])}
+    rep.update(_containment(tpl, bone_v, mus_v, sv, bone_faces, muscle_faces))
+    rep["intersection_volume_mm3"] = _intersection_volumes(bone_v, mus_v, bone_faces,
+                                                           muscle_faces)
+    # tissue thickness (skin to bone), min per bone
+    d = np.sqrt(geom.closest_points(bone_v, sv, tpl["skin_f"])[0])
+    rep["min_bone_to_skin_mm"] = {
+        BONE_NAMES[b]: round(float(d[tpl["bone_part"] == b].min()), 2) for b in range(20)
+    }
+    dm = np.sqrt(geom.closest_points(mus_v, sv, tpl["skin_f"])[0])
     rep["min_muscle_to_skin_mm"] = round(float(dm.min()), 2)
     rep["soft_tissue_mm"] = soft_tissue_thickness(tpl)
     rep["rest_hand_length_mm"] = round(hand_length(tpl), 2)
     rep["rest_hand_breadth_mm"] = round(hand_breadth(tpl), 2)
-    jr = tpl["jreg_bone"] @ bone_v
-    rep["jreg_max_error_mm"] = float(np.abs(jr - tpl["joints"]).max())
-    sw = tpl["all_sw"]
-    rep["weights"] = {
-        "min": float(sw.min()),
-        "max_row_sum_error": float(np.abs(sw.sum(1) - 1).max()),
-        "max_influences": int((sw > 0).sum(1).max()),
-    }
-    rep["attachments"] = int(len(tpl["attach_vertex"]))
-    rep["joint_segment_lengths_mm"] = {
-        f"{JOINT_PARENTS[j]}-{j}": round(
-            float(np.linalg.norm(tpl["joints"][j] - tpl["joints"][JOINT_PARENTS[j]])), 1
-        )
-        for j in range(1, 25)
-    }
+    rep.update(_rig_summary(tpl, bone_v))
     if "build_seconds" in tpl:
         rep["build_seconds"] = round(float(tpl["build_seconds"]), 1)
     return rep
