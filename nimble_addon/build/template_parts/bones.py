@@ -108,67 +108,82 @@ def _ellipsoid_Q(center, frame, semi):
     return R @ np.diag(1.0 / np.asarray(semi) ** 2) @ R.T
 
 
-def long_bone(b, joints, frames, skin_V, skin_F, n_around=14, n_body=7, n_cap=3, n_cup=2):
-    """Closed mesh (V, F) of bone b (not the carpal). Also returns masks of the proximal
-    articular (cup) vertices and the distal head-cap vertices."""
-    A, D, Lf = frames
-    a, d, lat = A[b], D[b], Lf[b]
-    h, t = BONE_HEAD_JOINT[b], BONE_TAIL_JOINT[b]
-    Jh, Jt = joints[h], joints[t]
-    L = np.linalg.norm(Jt - Jh)
+#: Length (mm) of a distal phalanx's tuft cap, before the fingertip joint.
+DISTAL_CAP_MM = 2.6
+
+
+def _fitted_dims(b, joints):
+    """bone_dims of bone b, a finger metacarpal's base width fitted between its neighbours
+    (their bases sit side by side)."""
     wb, hb, ws, hs, wh, hh = bone_dims(b, joints)
-    kind, digit = bone_kind(b)
-    if kind == "met":  # finger metacarpal bases sit side by side: fit them between neighbours
+    if bone_kind(b)[0] == "met":
+        h = BONE_HEAD_JOINT[b]
         others = [j for j in (5, 10, 15, 20) if j != h]
-        spacing = min(np.linalg.norm(joints[j] - Jh) for j in others)
+        spacing = min(np.linalg.norm(joints[j] - joints[h]) for j in others)
         wb = min(wb, spacing - GAP)
-    distal = kind.startswith("dis")
-    meta = kind.startswith("met")
-    phi = np.linspace(0, 2 * np.pi, n_around, endpoint=False)
+    return wb, hb, ws, hs, wh, hh
+
+
+def _radius_function(dims, L, distal, meta):
+    """radius(s, phi) (n,): the bone's section radius at distance s along its axis, towards the
+    angles phi (0 = dorsal), from the base/shaft/head widths and heights ``dims``."""
+    wb, hb, ws, hs, wh, hh = dims
     # palmar side flatter for phalanges (superellipse exponent), rounder for metacarpals
     n_d, n_p = (2.2, 2.2) if meta else (2.0, 3.2)
-
-    # proximal end: the cup around the parent's head (phalanges) or a shallow concave facet
-    parent = JOINT_BONE[JOINT_PARENTS[h]] if JOINT_PARENTS[h] >= 0 else 0
-    if meta:
-        def cup_depth(rho_frac):
-            return 0.5 * GAP + 0.8 * (1 - rho_frac**2)
-
-        s_base_end = 0.5 * GAP + 0.8
+    ctrl_t = [0.0, 0.16, 0.40, 0.66, 0.86, 1.0]
+    if distal:
+        ctrl_v = [(wb, hb), (wb * 0.9, hb * 0.9), (ws, hs), (ws, hs), (wh, hh), (wh * 0.9, hh)]
     else:
-        pw = bone_dims(parent, joints)
-        p_semi = (0.5 * pw[5] + GAP, 0.5 * pw[5] + GAP, 0.5 * pw[4] + GAP)
-        Q = _ellipsoid_Q(Jh, (A[parent], D[parent], Lf[parent]), p_semi)
-        s_base_end = p_semi[0]
-
-    def cross_section(s_frac):
-        ctrl_t = [0.0, 0.16, 0.40, 0.66, 0.86, 1.0]
-        if distal:
-            ctrl_v = [(wb, hb), (wb * 0.9, hb * 0.9), (ws, hs), (ws, hs), (wh, hh), (wh * 0.9, hh)]
-        else:
-            ctrl_v = [
-                (wb, hb),
-                (wb * 0.92, hb * 0.92),
-                (ws, hs),
-                (ws * 1.05, hs * 1.05),
-                (wh, hh),
-                (wh, hh),
-            ]
-        return _smooth_profile(s_frac, ctrl_t, np.array(ctrl_v))
+        ctrl_v = [
+            (wb, hb),
+            (wb * 0.92, hb * 0.92),
+            (ws, hs),
+            (ws * 1.05, hs * 1.05),
+            (wh, hh),
+            (wh, hh),
+        ]
+    ctrl_v = np.array(ctrl_v)
 
     def radius(s, phi_):
-        w_, h_ = cross_section(np.atleast_1d(s / L))[0]
+        w_, h_ = _smooth_profile(np.atleast_1d(s / L), ctrl_t, ctrl_v)[0]
         r = _superellipse(phi_, 0.5 * w_, 0.5 * h_, 0.5 * h_, n_d, n_p)
         if not distal:  # palmar intercondylar groove on the head
             blend = np.clip((s / L - 0.8) / 0.2, 0, 1)
             r = r * (1 - 0.13 * blend * np.exp(-(((phi_ - np.pi) / 0.45) ** 2)))
         return r
 
-    # body rings from the base (after the cup) to the head's equator (at the distal joint)
-    s0 = max(s_base_end * 0.35, GAP)
+    return radius
+
+
+def _proximal_surface(b, joints, frames, meta):
+    """The proximal end of bone b: a cup around the parent's head (phalanges) or a shallow
+    concave facet (metacarpals). Returns (depth(off, frac) -> (n,) distances along the axis of
+    the cup ring with offsets off (n, 3) at radius fraction frac, the depth on the axis, the
+    depth of the base's rim)."""
+    A, D, Lf = frames
+    h = BONE_HEAD_JOINT[b]
+    if meta:
+        def cup_depth(rho_frac):
+            return 0.5 * GAP + 0.8 * (1 - rho_frac**2)
+
+        return (lambda off, frac: cup_depth(frac) * np.ones(len(off))), cup_depth(0.0), \
+            0.5 * GAP + 0.8
+    parent = JOINT_BONE[JOINT_PARENTS[h]] if JOINT_PARENTS[h] >= 0 else 0
+    pw = bone_dims(parent, joints)
+    p_semi = (0.5 * pw[5] + GAP, 0.5 * pw[5] + GAP, 0.5 * pw[4] + GAP)
+    Jh, a = joints[h], A[b]
+    Q = _ellipsoid_Q(Jh, (A[parent], D[parent], Lf[parent]), p_semi)
+
+    def depth(off, frac):
+        return np.maximum(np.array([_ray_ellipsoid(Jh, Q, o, a) for o in off]), GAP * 0.5)
+
+    return depth, _ray_ellipsoid(Jh, Q, np.zeros(3), a), p_semi[0]
+
+
+def _body_rings(Jh, a, d, dirs, radius, phi, L, s0, n_body, distal, meta):
+    """Rings from the base (after the cup) to the head's equator (at the distal joint)."""
     if distal:
-        cap_len = 2.6
-        s_body = np.linspace(s0, L - cap_len, n_body)
+        s_body = np.linspace(s0, L - DISTAL_CAP_MM, n_body)
     else:
         s_body = s0 + (L - s0) * (1 - np.cos(np.linspace(0, np.pi, n_body))) / 2
     rings = []
@@ -176,54 +191,68 @@ def long_bone(b, joints, frames, skin_V, skin_F, n_around=14, n_body=7, n_cap=3,
         r = radius(s, phi)
         # metacarpal shafts bow dorsally (their dorsal face is nearly level with the heads)
         bow = META_BOW * np.sin(np.pi * np.clip(s / L, 0, 1)) if meta else 0.0
-        rings.append(Jh + s * a + bow * d
-                     + r[:, None] * (np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * lat))
-    # distal cap: ellipsoid around the distal joint (or the tuft ending at the fingertip joint)
+        rings.append(Jh + s * a + bow * d + r[:, None] * dirs)
+    return rings
+
+
+def _distal_cap(Jh, Jt, a, dirs, radius, phi, L, head_height, n_cap, distal):
+    """(cap rings, pole): an ellipsoid around the distal joint, or the tuft ending at the
+    fingertip joint."""
     caps = []
     if distal:
+        cap_len = DISTAL_CAP_MM
         r_end = radius(L - cap_len, phi)
         for k in range(1, n_cap + 1):
             u = k / (n_cap + 1)
             ang = u * np.pi / 2
             s = L - cap_len + cap_len * np.sin(ang)
             rr = r_end * np.cos(ang)
-            caps.append(
-                Jh + s * a + rr[:, None] * (np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * lat)
-            )
-        pole1 = Jt
-    else:
-        r_eq = radius(L, phi)
-        r_ax = 0.5 * hh
-        for k in range(1, n_cap + 1):
-            ang = k / (n_cap + 1) * np.pi / 2
-            s = L + r_ax * np.sin(ang)
-            rr = r_eq * np.cos(ang)
-            caps.append(
-                Jh + s * a + rr[:, None] * (np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * lat)
-            )
-        pole1 = Jt + r_ax * a
-    # proximal cup
+            caps.append(Jh + s * a + rr[:, None] * dirs)
+        return caps, Jt
+    r_eq = radius(L, phi)
+    r_ax = 0.5 * head_height
+    for k in range(1, n_cap + 1):
+        ang = k / (n_cap + 1) * np.pi / 2
+        s = L + r_ax * np.sin(ang)
+        rr = r_eq * np.cos(ang)
+        caps.append(Jh + s * a + rr[:, None] * dirs)
+    return caps, Jt + r_ax * a
+
+
+def _proximal_cup(Jh, a, dirs, radius, phi, s0, n_cup, depth, axis_depth):
+    """(cup rings from the rim inwards, pole) of the proximal end (``_proximal_surface``)."""
     r_base = radius(s0, phi)
     cup = []
     for k in range(n_cup, 0, -1):
         frac = k / (n_cup + 1)
-        rho = r_base * frac
-        off = rho[:, None] * (np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * lat)
-        if meta:
-            s = cup_depth(frac) * np.ones(n_around)
-        else:
-            s = np.array([_ray_ellipsoid(Jh, Q, o, a) for o in off])
-            s = np.maximum(s, GAP * 0.5)
-        cup.append(Jh + s[:, None] * a + off)
-    if meta:
-        pole0 = Jh + cup_depth(0.0) * a
-    else:
-        pole0 = Jh + _ray_ellipsoid(Jh, Q, np.zeros(3), a) * a
+        off = (r_base * frac)[:, None] * dirs
+        cup.append(Jh + depth(off, frac)[:, None] * a + off)
+    return cup, Jh + axis_depth * a
+
+
+def long_bone(b, joints, frames, skin_V, skin_F, n_around=14, n_body=7, n_cap=3, n_cup=2):
+    """Closed mesh (V, F) of bone b (not the carpal). Also returns masks of the proximal
+    articular (cup) vertices and the distal head-cap vertices."""
+    A, D, Lf = frames
+    a, d, lat = A[b], D[b], Lf[b]
+    Jh, Jt = joints[BONE_HEAD_JOINT[b]], joints[BONE_TAIL_JOINT[b]]
+    L = np.linalg.norm(Jt - Jh)
+    kind, _ = bone_kind(b)
+    distal, meta = kind.startswith("dis"), kind.startswith("met")
+    dims = _fitted_dims(b, joints)
+    radius = _radius_function(dims, L, distal, meta)
+    phi = np.linspace(0, 2 * np.pi, n_around, endpoint=False)
+    dirs = np.cos(phi)[:, None] * d + np.sin(phi)[:, None] * lat  # (n_around, 3) ring spokes
+    depth, axis_depth, s_base_end = _proximal_surface(b, joints, frames, meta)
+    s0 = max(s_base_end * 0.35, GAP)
+    rings = _body_rings(Jh, a, d, dirs, radius, phi, L, s0, n_body, distal, meta)
+    caps, pole1 = _distal_cap(Jh, Jt, a, dirs, radius, phi, L, dims[5], n_cap, distal)
+    cup, pole0 = _proximal_cup(Jh, a, dirs, radius, phi, s0, n_cup, depth, axis_depth)
     all_rings = np.array(cup + rings + caps)
     all_rings = _clamp_to_skin(all_rings, Jh, a, d, lat, skin_V, skin_F, n_skip=len(cup))
     V, F = _grid_mesh(all_rings, pole0, pole1)
-    n = n_around
-    ring_id = np.concatenate([[-1], np.repeat(np.arange(len(all_rings)), n), [len(all_rings)]])
+    ring_id = np.concatenate([[-1], np.repeat(np.arange(len(all_rings)), n_around),
+                              [len(all_rings)]])
     cup_mask = ring_id < len(cup)
     cap_mask = ring_id >= len(cup) + len(rings) - 1  # equator ring + cap + pole
     return V, F, cup_mask, cap_mask
