@@ -115,15 +115,3 @@ def mean_luminance(rgb_linear, mask):
     if not m.any():
         return float("nan")
     return float((np.asarray(rgb_linear, dtype=np.float64)[m] @ LUMINANCE).mean())
-
-
-#: The skin's object pass index (the "tissue_index" pass); hand k's is 10 k + 1 (the batch's
-#: HAND_PASS_STRIDE), so every hand's skin has index % 10 == 1.
-SKIN_INDEX = 1
-HAND_PASS_STRIDE = 10
-
-
-def skin_mask(index):
-    """(H, W) bool: the pixels of an Object Index image (H, W) that show a hand's skin."""
-    index = np.asarray(index)
-    return (index > 0) & (index % HAND_PASS_STRIDE == SKIN_INDEX)

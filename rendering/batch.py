@@ -19,26 +19,18 @@ import bpy
 from ..nimble_addon import dataset as ds
 from ..nimble_addon import exr_passes
 from ..nimble_addon import ground_truth as gt
+from ..nimble_addon import pass_index as pidx
 from ..nimble_addon.dataset import sequences as seq
 from ..nimble_addon.distributed import claims as dclaims
 from ..nimble_addon.distributed import workers as dworkers
 from ..nimble_addon.png_io import png_bytes
 from . import camera as rcam
 from . import devices as rdevices
-from . import material as rmat
 from . import presets as rpresets
 from . import wrinkle_bake
 from . import world as rworld
 from . import wrinkles as rwrinkles
 from .scene import HandScene, load_model_for, set_extra_light
-
-#: Object pass_index per tissue (the "tissue_index" pass) and the material pass_index of the
-#: bone parts (1..20; muscles 101..107, skin 200) read by the "bone_index" pass.
-TISSUE_PASS_INDEX = {"skin": 1, "muscle": 2, "bone": 3}
-#: Hand k's objects have pass_index HAND_PASS_STRIDE * k + their tissue's index.
-HAND_PASS_STRIDE = 10
-#: The forearm's object pass_index (rendering/forearm.py), beside the tissues'.
-FOREARM_PASS_INDEX = 4
 
 
 def validate(job_path, out_dir, shard="0/1", model=None, device=None):
@@ -172,7 +164,7 @@ class BatchRenderer:
         self.setup_seconds = time.perf_counter() - t0
 
     def _new_hand(self, k, builder):
-        """Hand k of the image; its objects' pass_index is 10 k + the tissue's index."""
+        """Hand k of the image; its objects carry hand k's pass indices (``pass_index``)."""
         job = self.job
         hand = HandScene(self.scene, model_path=job.model, tissues=job.needed_tissues(),
                          builder=builder, model=self.model, collision=job.collision,
@@ -186,9 +178,9 @@ class BatchRenderer:
                                    "rigged skin): run with --builder rig or auto")
             rwrinkles.enable_with_collision(hand.armature)  # baked before each render
         for tissue, obj in hand.meshes.items():
-            obj.pass_index = HAND_PASS_STRIDE * k + TISSUE_PASS_INDEX[tissue]
+            obj.pass_index = pidx.object_index(k, tissue)
         if hand.forearm is not None:
-            hand.forearm.obj.pass_index = HAND_PASS_STRIDE * k + FOREARM_PASS_INDEX
+            hand.forearm.obj.pass_index = pidx.object_index(k, "forearm")
         hand.set_view(job.view)
         return hand
 
@@ -236,8 +228,7 @@ class BatchRenderer:
             hand.set_side(h["side"])
             if hand.side != was and hand.builder == "rig":
                 for tissue, obj in hand.meshes.items():  # a new armature and meshes
-                    obj.pass_index = HAND_PASS_STRIDE * self.hands.index(hand) \
-                        + TISSUE_PASS_INDEX[tissue]
+                    obj.pass_index = pidx.object_index(self.hands.index(hand), tissue)
                 if self.job.wrinkles:
                     from . import wrinkles as rwrinkles
 
@@ -394,8 +385,7 @@ class BatchRenderer:
         for rec, h in zip(records, s["hands"]):
             rec.update({k: h[k] for k in ("theta", "beta", "alpha", "root_rotation", "offset",
                                           "person")})
-            rec["object_pass_index"] = {t: HAND_PASS_STRIDE * rec["hand_index"] + i
-                                        for t, i in TISSUE_PASS_INDEX.items()}
+            rec["object_pass_index"] = pidx.hand_object_indices(rec["hand_index"])
             if frame is not None:
                 rec["pose_aa"] = self.trajectories(s)[rec["hand_index"]][frame]
         hand_png = self.out / f"{sid}.hands.png"
@@ -430,12 +420,7 @@ class BatchRenderer:
                 "file": f"{sid}.exr" if passes else None,
                 "layers": passes,
                 "masks_file": f"{sid}.masks.exr" if "amodal" in job.passes else None,
-                "tissue_index": ({**TISSUE_PASS_INDEX, "forearm": FOREARM_PASS_INDEX}
-                                 if self.hand.forearm is not None else TISSUE_PASS_INDEX),
-                "tissue_index_per_hand": f"{HAND_PASS_STRIDE} * hand index + tissue index",
-                "occluder_index": 9,
-                "bone_index": "material pass index: bone part + 1 (1..20); muscle group "
-                              "101..107; skin 200; forearm 210",
+                **pidx.describe(with_forearm=self.hand.forearm is not None),
             },
             "job_digest": job.digest(),
             "render_seconds": round(render_s, 4),
@@ -502,13 +487,11 @@ class BatchRenderer:
                     finally:
                         tmp.unlink(missing_ok=True)
                     if tissue == "skin":
-                        masks[layer + "skin"] = (idx == rmat.SKIN_PASS_INDEX).astype(np.uint32)
+                        masks[layer + "skin"] = pidx.skin_material_mask(idx)
                     elif tissue == "muscle":
-                        masks[layer + "muscle_group"] = np.where(idx > 100, idx - 100,
-                                                                 0).astype(np.uint32)
+                        masks[layer + "muscle_group"] = pidx.muscle_group_mask(idx)
                     else:
-                        masks[layer + "bone_part"] = np.where((idx >= 1) & (idx <= 20), idx,
-                                                              0).astype(np.uint32)
+                        masks[layer + "bone_part"] = pidx.bone_part_mask(idx)
         finally:
             for k, v in saved.items():
                 setattr(c, k, v)

@@ -16,8 +16,7 @@ import bpy
 from ..nimble_addon import capture as cap
 from ..nimble_addon import dataset as ds
 from ..nimble_addon import exr_passes
-
-_skin_mask = cap.skin_mask
+from ..nimble_addon.pass_index import skin_mask
 
 
 def read_layers(path):
@@ -91,7 +90,7 @@ def prepass(scene, out_path, pixels=64, samples=8):
     finally:
         tmp.unlink(missing_ok=True)
         _restore(scene, saved)
-    mask = _skin_mask(layers["index"])
+    mask = skin_mask(layers["index"])
     lum = cap.mean_luminance(layers["combined"], mask)
     albedo = cap.mean_luminance(layers["albedo"], mask) if layers["albedo"] is not None \
         else float("nan")
@@ -156,5 +155,5 @@ def read_hand_luminance(exr_path):
     layers = read_layers(exr_path)
     if layers["index"] is None or layers["combined"] is None:
         return float("nan"), 0
-    mask = _skin_mask(layers["index"])
+    mask = skin_mask(layers["index"])
     return cap.mean_luminance(layers["combined"], mask), int(mask.sum())

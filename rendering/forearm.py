@@ -20,9 +20,10 @@ import numpy as np
 
 from ..nimble_addon import forearm as core
 from ..nimble_addon.colour import srgb_to_linear
+from ..nimble_addon.pass_index import FOREARM_MATERIAL, TISSUE_INDEX
 
-FOREARM_OBJECT_INDEX = 4
-FOREARM_PASS_INDEX = 210
+FOREARM_OBJECT_INDEX = TISSUE_INDEX["forearm"]
+FOREARM_PASS_INDEX = FOREARM_MATERIAL
 STUMP_GROUP = "NIMBLE stump"
 FADE_ATTR = "nimble_forearm_fade"
 COLOUR_ATTR = "nimble_forearm_colour"

@@ -39,6 +39,7 @@ from ..nimble_addon.constants import (
     N_APPEARANCE_PCA,
     TEXTURE_MAPS,
 )
+from ..nimble_addon import pass_index as pidx
 from ..nimble_addon.texture_pixels import delta_pixels, rgba_basis, to_blender_pixels
 from ..rig import hand
 from ..rig.models import get_model
@@ -50,8 +51,8 @@ FALLBACK_SKIN_SRGB = (0.80, 0.60, 0.50)  # when the model has no appearance spac
 CUT_PLANE_NAME = "NIMBLE Cut Plane"
 
 VIEW_MODES = ("skin", "xray", "cutaway")
-#: Material pass indices (the Material Index pass): bone part + 1, 101 + muscle group, skin.
-SKIN_PASS_INDEX = 200
+#: Material pass index of the skin (the Material Index pass; ``nimble_addon.pass_index``).
+SKIN_PASS_INDEX = pidx.SKIN_MATERIAL
 
 
 # --------------------------------------------------------------------------- node helpers
@@ -310,14 +311,14 @@ def _tissue_bsdf(mat, srgb, roughness, specular, ss_weight, ss_radius_mm, pass_i
 def style_bone_material(mat, part_index):
     """Ivory cortical bone, slightly translucent; pass_index = part + 1 (bone-part masks)."""
     return _tissue_bsdf(mat, (0.86, 0.80, 0.68), 0.5, 0.4, 0.15, (1.0, 0.7, 0.5),
-                        part_index + 1)
+                        pidx.bone_material_index(part_index))
 
 
 def style_muscle_material(mat, group_index):
     """Moist red muscle, a little hue change per group; pass_index = 100 + group + 1."""
     shade = 0.85 + 0.15 * ((group_index * 37) % 7) / 6.0
     return _tissue_bsdf(mat, (0.55 * shade, 0.12, 0.10), 0.35, 0.6, 0.4, (1.5, 0.5, 0.3),
-                        100 + group_index + 1)
+                        pidx.muscle_material_index(group_index))
 
 
 # --------------------------------------------------------------------------- a whole hand
@@ -351,7 +352,7 @@ def setup_hand_materials(meshes, model, alpha=None, name="NIMBLE Hand", pack=Tru
                 me.materials[i] = slot_mat
             style(slot_mat, i)
     for tissue, obj in meshes.items():
-        obj.pass_index = {"skin": 1, "muscle": 2, "bone": 3}[tissue]
+        obj.pass_index = pidx.object_index(0, tissue)
     return skin_mat
 
 

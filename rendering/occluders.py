@@ -10,7 +10,8 @@ import numpy as np
 
 import bpy
 
-OCCLUDER_INDEX = 9  # below the per-hand stride 10, beside tissues 1-3 and the forearm 4
+from ..nimble_addon.pass_index import OCCLUDER_INDEX
+
 COLLECTION = "NIMBLE Occluders"
 _MAKERS = {
     "cube": lambda: bpy.ops.mesh.primitive_cube_add(size=1.0),
