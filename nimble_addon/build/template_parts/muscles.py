@@ -164,38 +164,33 @@ def _smin(a, b, k=2.0):
     return b * (1 - h) + a * h - k * h * (1 - h)
 
 
-def build_muscles(joints, frames, bone_meshes, skin_V, skin_F, target_faces=11000, seed=0):
-    """Returns dict: V (n, 3) tet nodes (surface vertices of each group first within the group),
-    F (m, 3) outward surface, T (t, 4), group (n,), attach_vertex, attach_bone."""
-    from skimage.measure import marching_cubes
-
-    from .bones import bone_dims
-
-    dims = [None] + [bone_dims(b, joints) for b in range(1, 20)]
-    B = _Bones(joints, frames, dims)
-    specs = group_specs(B)
-    # grid over the capsules' bounding box
+def _sample_grid(specs):
+    """Grid points (N, 3), grid shape (3,) and lower corner (3,) of a voxel grid over the
+    groups' capsules' bounding box."""
     caps_all = [c for g in specs.values() for c in g[0]]
-    halfspaces = [g[2] for g in (specs[i] for i in range(7))]
     pts = np.array([c[0] for c in caps_all] + [c[1] for c in caps_all])
     rmax = max(max(c[2], c[3]) for c in caps_all)
     lo, hi = pts.min(0) - rmax - 2, pts.max(0) + rmax + 2
     axes = [np.arange(lo[i], hi[i] + VOXEL, VOXEL) for i in range(3)]
     G = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
-    X = G.reshape(-1, 3)
-    shape = G.shape[:3]
-    # constraint fields
-    BV = np.concatenate([m[0] for m in bone_meshes])
-    offs = np.cumsum([0] + [len(m[0]) for m in bone_meshes])
-    BF = np.concatenate([m[1] + o for m, o in zip(bone_meshes, offs[:-1])])
+    return G.reshape(-1, 3), G.shape[:3], lo
+
+
+def _capsule_fields(X, specs):
+    """(7, N) each group's smooth union of its capsules' fields at X (N, 3)."""
     fields = []
     for g in range(7):
         f = np.full(len(X), np.inf)
         for c in specs[g][0]:
             f = _smin(f, _capsule_field(X, *c)) if np.isfinite(f).any() else _capsule_field(X, *c)
         fields.append(f)
-    fields = np.array(fields)
-    near = fields.min(0) < 1.5
+    return np.array(fields)
+
+
+def _tissue_constraint(X, near, bone_meshes, BV, BF, skin_V, skin_F):
+    """(N,) field that is positive closer than the clearances to the skin or the bones (or
+    outside the skin, inside a bone); evaluated where ``near``, else 'far inside the skin,
+    far from bones'."""
     d_skin = np.full(len(X), -10.0)
     d_skin[near] = -geom.signed_distance(X[near], skin_V, skin_F)  # positive inside
     d_bone = np.full(len(X), 10.0)
@@ -204,10 +199,20 @@ def build_muscles(joints, frames, bone_meshes, skin_V, skin_F, target_faces=1100
     for (V, F) in bone_meshes:
         inb |= geom.inside(X[near], V, F)
     d_bone[near] = np.where(inb, -sqd, sqd)
-    cons = np.maximum(SKIN_CLEARANCE - d_skin, BONE_CLEARANCE - d_bone)
+    return np.maximum(SKIN_CLEARANCE - d_skin, BONE_CLEARANCE - d_bone)
+
+
+def _group_fields(specs, bone_meshes, BV, BF, skin_V, skin_F):
+    """Per group a grid field (grid shape) negative inside the group's volume: its capsules,
+    clipped by the tissue clearances and its half-spaces, kept a gap from the other groups.
+    Returns (fields, lower grid corner)."""
+    X, shape, lo = _sample_grid(specs)
+    fields = _capsule_fields(X, specs)
+    near = fields.min(0) < 1.5
+    cons = _tissue_constraint(X, near, bone_meshes, BV, BF, skin_V, skin_F)
     for g in range(7):
         fields[g] = np.maximum(fields[g], cons)
-        for (p, n) in halfspaces[g]:
+        for (p, n) in specs[g][2]:
             fields[g] = np.maximum(fields[g], (X - p) @ n)
     out = []
     for g in range(7):
@@ -215,19 +220,30 @@ def build_muscles(joints, frames, bone_meshes, skin_V, skin_F, target_faces=1100
         fg = np.maximum(fields[g], 0.5 * (fields[g] - others) + GROUP_GAP)
         fg[~near] = 1.0
         out.append(fg.reshape(shape))
-    # extract, remesh
+    return out, lo
+
+
+def _extract_surfaces(fields, lo):
+    """[(V, F)] per group: the zero level set of its field, its largest components kept."""
+    from skimage.measure import marching_cubes
+
     surf = []
     for g in range(7):
-        vol = np.pad(_clean_field(out[g]), 1, constant_values=1.0)
+        vol = np.pad(_clean_field(fields[g]), 1, constant_values=1.0)
         if vol.min() >= 0:
             raise RuntimeError(
-                f"muscle group {MUSCLE_GROUP_NAMES[g]} is empty (raw min {out[g].min():.2f})"
+                f"muscle group {MUSCLE_GROUP_NAMES[g]} is empty (raw min {fields[g].min():.2f})"
             )
         verts, faces, _, _ = marching_cubes(vol, 0.0, spacing=(VOXEL,) * 3)
         verts = verts - VOXEL + lo
         faces = np.asarray(faces, np.int64)
         verts, faces = _keep_big_components(verts, faces, min_volume=30.0, keep=N_MUSCLES[g])
         surf.append((verts, faces))
+    return surf
+
+
+def _target_edge(surf, target_faces):
+    """Remeshing edge length (mm) that gives about ``target_faces`` faces over all groups."""
     area = sum(
         float(
             np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum()
@@ -235,11 +251,37 @@ def build_muscles(joints, frames, bone_meshes, skin_V, skin_F, target_faces=1100
         )
         for v, f in surf
     )
-    edge = np.sqrt(area / (target_faces * 0.433 * 0.93))
-    Vs, Fs, Ts, grp = [], [], [], []
-    att_v, att_b = [], []
-    n0 = 0
-    surf_all = []
+    return np.sqrt(area / (target_faces * 0.433 * 0.93))
+
+
+def _tet_component(g, vc, fc, edge, BV, BF, bone_meshes, seed):
+    """Smooth, remesh and tetrahedralize one component (vc, fc) of group g, the edge shrunk
+    until tetgen succeeds. Returns (surface vertex count, nodes, surface faces, tets)."""
+    vc = taubin_smooth(vc, fc, iterations=4)
+    fc = geom.orient_outward(vc, fc)
+    for scale in (1.0, 0.85, 0.7, 0.55):
+        vr, fr = geom.remesh(vc, fc, edge * scale, iters=10)
+        fr = geom.orient_outward(vr, fr)
+        vr = _repair_against_bones(vr, fr, BV, BF, bone_meshes)
+        try:
+            nodes, tets = geom.tetrahedralize(vr, fr, 2.0, 10.0)
+            fixed = np.arange(len(nodes)) < len(vr)
+            # poor tets here span thin parts between opposite surfaces: let the surface
+            # nodes slide tangentially (<= 0.3 mm) too
+            nodes = geom.improve_tets(nodes, tets, fixed, threshold=12.0, seed=seed,
+                                      surface_F=fr, surface_step=0.3)
+            return len(vr), nodes, fr, tets
+        except RuntimeError as exc:
+            print(
+                f"muscle group {g}: component of {len(vc)} vertices, "
+                f"edge {edge * scale:.2f}: {exc}; retrying"
+            )
+    raise RuntimeError(f"muscle group {g}: could not tetrahedralize")
+
+
+def _tet_groups(surf, edge, BV, BF, bone_meshes, seed):
+    """[(group, surface vertex count, nodes, surface faces, tets)] per group, per component."""
+    out = []
     for g in range(7):
         v, f = surf[g]
         comps = geom.components(f, len(v))
@@ -248,41 +290,14 @@ def build_muscles(joints, frames, bone_meshes, skin_V, skin_F, target_faces=1100
             used = np.unique(fc)
             remap = -np.ones(len(v), np.int64)
             remap[used] = np.arange(len(used))
-            vc, fc = v[used], remap[fc]
-            vc = taubin_smooth(vc, fc, iterations=4)
-            fc = geom.orient_outward(vc, fc)
-            for scale in (1.0, 0.85, 0.7, 0.55):
-                vr, fr = geom.remesh(vc, fc, edge * scale, iters=10)
-                fr = geom.orient_outward(vr, fr)
-                vr = _repair_against_bones(vr, fr, BV, BF, bone_meshes)
-                try:
-                    nodes, tets = geom.tetrahedralize(vr, fr, 2.0, 10.0)
-                    fixed = np.arange(len(nodes)) < len(vr)
-                    # poor tets here span thin parts between opposite surfaces: let the surface
-                    # nodes slide tangentially (<= 0.3 mm) too
-                    nodes = geom.improve_tets(nodes, tets, fixed, threshold=12.0, seed=seed,
-                                              surface_F=fr, surface_step=0.3)
-                    break
-                except RuntimeError as exc:
-                    print(
-                        f"muscle group {g}: component of {len(vc)} vertices, "
-                        f"edge {edge * scale:.2f}: {exc}; retrying"
-                    )
-            else:
-                raise RuntimeError(f"muscle group {g}: could not tetrahedralize")
-            surf_all.append((g, len(vr), nodes, fr, tets))
-    # order: per group, per component; surface vertices first within each component
-    for g, nsv, nodes, fc, tets in surf_all:
-        Vs.append(nodes)
-        Fs.append(fc + n0)
-        Ts.append(tets + n0)
-        grp.append(np.full(len(nodes), g))
-        n0 += len(nodes)
-    V = np.concatenate(Vs)
-    F = np.concatenate(Fs)
-    T = np.concatenate(Ts)
-    group = np.concatenate(grp)
-    # attachments
+            out.append((g, *_tet_component(g, v[used], remap[fc], edge, BV, BF, bone_meshes,
+                                           seed)))
+    return out
+
+
+def _attachments(V, group, specs, bone_meshes):
+    """(attach_vertex, attach_bone): the muscle vertices at each group's bones."""
+    att_v, att_b = [], []
     for g in range(7):
         sel = np.where(group == g)[0]
         for name in specs[g][1]:
@@ -295,10 +310,36 @@ def build_muscles(joints, frames, bone_meshes, skin_V, skin_F, target_faces=1100
                 hit = sel[d < d.min() + 1.0]
             att_v.append(hit)
             att_b.append(np.full(len(hit), b))
-    att_v = np.concatenate(att_v)
-    att_b = np.concatenate(att_b)
-    return dict(V=V, F=F, T=T, group=group, attach_vertex=att_v, attach_bone=att_b, edge=edge,
-                names=MUSCLE_GROUP_NAMES)
+    return np.concatenate(att_v), np.concatenate(att_b)
+
+
+def build_muscles(joints, frames, bone_meshes, skin_V, skin_F, target_faces=11000, seed=0):
+    """Returns dict: V (n, 3) tet nodes (surface vertices of each group first within the group),
+    F (m, 3) outward surface, T (t, 4), group (n,), attach_vertex, attach_bone."""
+    from .bones import bone_dims
+
+    dims = [None] + [bone_dims(b, joints) for b in range(1, 20)]
+    specs = group_specs(_Bones(joints, frames, dims))
+    BV = np.concatenate([m[0] for m in bone_meshes])
+    offs = np.cumsum([0] + [len(m[0]) for m in bone_meshes])
+    BF = np.concatenate([m[1] + o for m, o in zip(bone_meshes, offs[:-1])])
+    fields, lo = _group_fields(specs, bone_meshes, BV, BF, skin_V, skin_F)
+    surf = _extract_surfaces(fields, lo)
+    edge = _target_edge(surf, target_faces)
+    # order: per group, per component; surface vertices first within each component
+    Vs, Fs, Ts, grp = [], [], [], []
+    n0 = 0
+    for g, _nsv, nodes, fc, tets in _tet_groups(surf, edge, BV, BF, bone_meshes, seed):
+        Vs.append(nodes)
+        Fs.append(fc + n0)
+        Ts.append(tets + n0)
+        grp.append(np.full(len(nodes), g))
+        n0 += len(nodes)
+    V = np.concatenate(Vs)
+    group = np.concatenate(grp)
+    att_v, att_b = _attachments(V, group, specs, bone_meshes)
+    return dict(V=V, F=np.concatenate(Fs), T=np.concatenate(Ts), group=group,
+                attach_vertex=att_v, attach_bone=att_b, edge=edge, names=MUSCLE_GROUP_NAMES)
 
 
 def _repair_against_bones(V, F, BV, BF, bone_meshes, clearance=0.35, iters=6):
