@@ -103,6 +103,111 @@ def _blocks_size(pbs):
     return int(len(index)), int(buf.getbuffer().nbytes)
 
 
+def _split_poses(idx, n_presets):
+    """Simulated poses ``idx`` -> (is_random, test, train, val, fit): the held-out test set is
+    the last HELD_OUT_FRACTION of the random poses; λ is validated on the last 10 % of the
+    training random poses (``val``) after fitting on the rest of the training set (``fit``)."""
+    is_random = idx >= n_presets
+    rand_idx = np.flatnonzero(is_random)
+    n_test = max(1, int(round(HELD_OUT_FRACTION * len(rand_idx))))
+    test = rand_idx[-n_test:]
+    train = np.setdiff1d(np.arange(len(idx)), test)
+    tr_rand = np.intersect1d(train, rand_idx)
+    val = tr_rand[-max(1, len(tr_rand) // 10):]
+    return is_random, test, train, val, np.setdiff1d(train, val)
+
+
+def _choose_lambda(feats, res_all, sets, fit, val, n_vertices):
+    """(λ of LAMBDAS with the least validation error, {λ: mean rest-frame error mm})."""
+    val_err = {}
+    for lam in LAMBDAS:
+        blocks = learn.fit(feats[fit], res_all[fit], sets, lam)
+        pred = learn.predict(feats[val], blocks, n_vertices)
+        val_err[lam] = float(np.linalg.norm(pred - res_all[val], axis=-1).mean())
+    return min(val_err, key=val_err.get), val_err
+
+
+def _held_out_figures(sim, P, X, fitted, train, test, vid, lam):
+    """Figures on the held-out poses: LBS, LBS + correctives (trained without them), physics.
+    ``fitted`` = (features, rest-frame residuals, bone sets) of every simulated pose."""
+    feats, res_all, sets = fitted
+    nb = int(sim.bone_v_sep)
+    blocks_tr = learn.fit(feats[train], res_all[train], sets, lam)
+    pbs_tr = learn.to_dense(blocks_tr, vid, sim.n_vertices)
+    Pt = P[test]
+    lbs = _posed(sim, Pt)
+    cor = _posed(sim, Pt, pbs_tr)
+    phys = lbs.copy()
+    phys[:, nb:] = X[test]
+    return {"poses": int(len(test)),
+            "lbs": metrics.evaluate(sim, lbs, X[test]),
+            "lbs_correctives": metrics.evaluate(sim, cor, X[test]),
+            "physics": metrics.evaluate(sim, phys, None)}
+
+
+def _pruned(blocks, vid, n_vertices):
+    """Dense all_pbs of ``blocks`` without the bone blocks whose largest entry is below
+    PRUNE_MM, and the (blocks, bytes) before pruning."""
+    n_blocks_full, bytes_full = _blocks_size(learn.to_dense(blocks, vid, n_vertices))
+    pruned = {}
+    for k, (s_, W) in blocks.items():
+        keep = [j for j in range(len(s_)) if np.abs(W[:, 9 * j: 9 * j + 9]).max() >= PRUNE_MM]
+        if keep:
+            pruned[k] = (tuple(s_[j] for j in keep),
+                         np.concatenate([W[:, 9 * j: 9 * j + 9] for j in keep], axis=1))
+    return learn.to_dense(pruned, vid, n_vertices), n_blocks_full, bytes_full
+
+
+def _extreme_figures(sim, pbs, names, idx, X):
+    """Per extreme preset (in training): how far the correctives move vertices, and the muscle
+    volume change under physics, LBS and LBS + correctives."""
+    nb, ns = int(sim.bone_v_sep), int(sim.skin_v_sep)
+    extremes = {}
+    for label, name in EXTREMES.items():
+        if name not in sim.pose_presets:
+            continue
+        pa = sim.pose_presets[name][None]
+        off = np.linalg.norm(_posed(sim, pa, pbs) - _posed(sim, pa), axis=-1)[0]
+        ex = {"preset": name, "max_corrective_mm": float(off.max())}
+        if name in names and names.index(name) in idx:
+            k = int(np.flatnonzero(idx == names.index(name))[0])
+            ph = _posed(sim, pa)
+            ph[0, nb:] = X[k]
+            ex["physics_volume_change_percent"] = metrics.volume_change_percent(
+                sim, ph[0, nb:ns]).round(2)
+        ex["lbs_volume_change_percent"] = metrics.volume_change_percent(
+            sim, _posed(sim, pa)[0, nb:ns]).round(2)
+        ex["lbs_correctives_volume_change_percent"] = metrics.volume_change_percent(
+            sim, _posed(sim, pa, pbs)[0, nb:ns]).round(2)
+        extremes[label] = ex
+    return extremes
+
+
+def _volume_check(sim, pbs, seed):
+    """Mean |muscle volume change| (%) over 50 random θ ~ N(0, 1) and the presets, without
+    and with the correctives."""
+    rng = np.random.default_rng(seed + 1234)
+    pa = np.concatenate([sim.theta_to_pose_aa(rng.standard_normal((50, N_POSE_PCA))),
+                         np.stack([sim.pose_presets[n] for n in sorted(sim.pose_presets)])])
+    nb, ns = int(sim.bone_v_sep), int(sim.skin_v_sep)
+    v_l = np.abs(metrics.volume_change_percent(sim, _posed(sim, pa)[:, nb:ns])).mean()
+    v_c = np.abs(metrics.volume_change_percent(sim, _posed(sim, pa, pbs)[:, nb:ns])).mean()
+    return {"mean_abs_muscle_volume_change_percent_lbs": float(v_l),
+            "mean_abs_muscle_volume_change_percent_lbs_correctives": float(v_c)}
+
+
+def _simulation_figures(infos):
+    """Newton iterations, convergence, last step and CPU time of the simulated poses."""
+    cpu = [i.get("cpu_s", 0.0) for i in infos]
+    return {
+        "newton_iterations_mean": float(np.mean([i["iterations"] for i in infos])),
+        "converged_fraction": float(np.mean([bool(i["converged"]) for i in infos])),
+        "last_step_mm_median": float(np.median([i["step_mm"][-1] if i["step_mm"] else 0
+                                                for i in infos])),
+        "cpu_s_total": float(np.sum(cpu)), "cpu_s_per_pose_mean": float(np.mean(cpu)),
+    }
+
+
 def learn_correctives(model, seed=0, log=print, simulate=False, workers=1):
     """Learn all_pbs (V, 3, 171) for ``model`` from the physics cache. Returns (pbs, report).
 
@@ -128,81 +233,20 @@ def learn_correctives(model, seed=0, log=print, simulate=False, workers=1):
         return model.all_pbs, {"status": f"only {len(idx)} poses simulated (< {MIN_POSES}); "
                                          f"workers running: {running}"}
     sim = _sim_model(model, d)
-    nb = int(sim.bone_v_sep)
-    vid = np.arange(nb, sim.n_vertices)
+    vid = np.arange(int(sim.bone_v_sep), sim.n_vertices)
     P = poses[idx]
-    is_random = idx >= n_presets
-    rand_idx = np.flatnonzero(is_random)
-    n_test = max(1, int(round(HELD_OUT_FRACTION * len(rand_idx))))
-    test = rand_idx[-n_test:]
-    train = np.setdiff1d(np.arange(len(idx)), test)
-    # λ by validation on the last 10 % of the training random poses
-    tr_rand = np.intersect1d(train, rand_idx)
-    val = tr_rand[-max(1, len(tr_rand) // 10):]
-    fit_tr = np.setdiff1d(train, val)
+    is_random, test, train, val, fit_tr = _split_poses(idx, n_presets)
     res_all = learn.unskin(sim, P, X, vid)
     feats = learn.pose_features(P)
     sets = learn.bone_sets(sim, vid)
-    val_err = {}
-    for lam in LAMBDAS:
-        blocks = learn.fit(feats[fit_tr], res_all[fit_tr], sets, lam)
-        pred = learn.predict(feats[val], blocks, len(vid))
-        val_err[lam] = float(np.linalg.norm(pred - res_all[val], axis=-1).mean())
-    lam = min(val_err, key=val_err.get)
+    lam, val_err = _choose_lambda(feats, res_all, sets, fit_tr, val, len(vid))
     log(f"correctives: {len(idx)} poses ({len(test)} held out), λ = {lam} "
         f"(validation rest-frame error {val_err[lam]:.3f} mm)")
-
-    # held-out figures: LBS, LBS + correctives (trained without the held-out poses), physics
-    blocks_tr = learn.fit(feats[train], res_all[train], sets, lam)
-    pbs_tr = learn.to_dense(blocks_tr, vid, sim.n_vertices)
-    Pt = P[test]
-    lbs = _posed(sim, Pt)
-    cor = _posed(sim, Pt, pbs_tr)
-    phys = lbs.copy()
-    phys[:, nb:] = X[test]
-    held = {"poses": int(len(test)),
-            "lbs": metrics.evaluate(sim, lbs, X[test]),
-            "lbs_correctives": metrics.evaluate(sim, cor, X[test]),
-            "physics": metrics.evaluate(sim, phys, None)}
+    held = _held_out_figures(sim, P, X, (feats, res_all, sets), train, test, vid, lam)
     # training fit on everything (the shipped correctives)
-    blocks = learn.fit(feats, res_all, sets, lam)
-    n_blocks_full, bytes_full = _blocks_size(learn.to_dense(blocks, vid, sim.n_vertices))
-    blocks = {k: (s_, W) for k, (s_, W) in blocks.items()}
-    pruned = {}
-    for k, (s_, W) in blocks.items():
-        keep = [j for j in range(len(s_)) if np.abs(W[:, 9 * j: 9 * j + 9]).max() >= PRUNE_MM]
-        if keep:
-            pruned[k] = (tuple(s_[j] for j in keep),
-                         np.concatenate([W[:, 9 * j: 9 * j + 9] for j in keep], axis=1))
-    pbs = learn.to_dense(pruned, vid, sim.n_vertices)
-    # the extremes (in training): how far correctives move vertices, and volume change
-    extremes = {}
-    for label, name in EXTREMES.items():
-        if name not in sim.pose_presets:
-            continue
-        pa = sim.pose_presets[name][None]
-        off = np.linalg.norm(_posed(sim, pa, pbs) - _posed(sim, pa), axis=-1)[0]
-        ex = {"preset": name, "max_corrective_mm": float(off.max())}
-        if name in names and names.index(name) in idx:
-            k = int(np.flatnonzero(idx == names.index(name))[0])
-            ph = _posed(sim, pa)
-            ph[0, nb:] = X[k]
-            ex["physics_volume_change_percent"] = metrics.volume_change_percent(
-                sim, ph[0, nb:int(sim.skin_v_sep)]).round(2)
-        ex["lbs_volume_change_percent"] = metrics.volume_change_percent(
-            sim, _posed(sim, pa)[0, nb:int(sim.skin_v_sep)]).round(2)
-        ex["lbs_correctives_volume_change_percent"] = metrics.volume_change_percent(
-            sim, _posed(sim, pa, pbs)[0, nb:int(sim.skin_v_sep)]).round(2)
-        extremes[label] = ex
-    # the issue's check: 50 random θ ~ N(0, 1) + the presets, mean |volume change|
-    rng = np.random.default_rng(seed + 1234)
-    pa = np.concatenate([sim.theta_to_pose_aa(rng.standard_normal((50, N_POSE_PCA))),
-                         np.stack([sim.pose_presets[n] for n in sorted(sim.pose_presets)])])
-    ns = int(sim.skin_v_sep)
-    v_l = np.abs(metrics.volume_change_percent(sim, _posed(sim, pa)[:, nb:ns])).mean()
-    v_c = np.abs(metrics.volume_change_percent(sim, _posed(sim, pa, pbs)[:, nb:ns])).mean()
+    pbs, n_blocks_full, bytes_full = _pruned(learn.fit(feats, res_all, sets, lam), vid,
+                                             sim.n_vertices)
     n_blocks, nbytes = _blocks_size(pbs)
-    cpu = [i.get("cpu_s", 0.0) for i in infos]
     report = {
         "status": "learned from physics",
         "method": "quasi-static stable Neo-Hookean (muscle ν=0.49, skin ν=0.45), rigid bones, "
@@ -220,21 +264,13 @@ def learn_correctives(model, seed=0, log=print, simulate=False, workers=1):
         "lambda": lam,
         "validation_rest_frame_error_mm": val_err,
         "held_out": held,
-        "extremes": extremes,
-        "check_50_random_plus_presets": {
-            "mean_abs_muscle_volume_change_percent_lbs": float(v_l),
-            "mean_abs_muscle_volume_change_percent_lbs_correctives": float(v_c)},
+        "extremes": _extreme_figures(sim, pbs, names, idx, X),
+        "check_50_random_plus_presets": _volume_check(sim, pbs, seed),
         "storage": {"blocks": n_blocks, "blocks_possible": int(len(vid) * 19),
                     "compressed_bytes": nbytes, "prune_below_mm": PRUNE_MM,
                     "blocks_before_pruning": n_blocks_full,
                     "compressed_bytes_before_pruning": bytes_full},
-        "simulation": {
-            "newton_iterations_mean": float(np.mean([i["iterations"] for i in infos])),
-            "converged_fraction": float(np.mean([bool(i["converged"]) for i in infos])),
-            "last_step_mm_median": float(np.median([i["step_mm"][-1] if i["step_mm"] else 0
-                                                    for i in infos])),
-            "cpu_s_total": float(np.sum(cpu)), "cpu_s_per_pose_mean": float(np.mean(cpu)),
-        },
+        "simulation": _simulation_figures(infos),
         "learn_time_s": time.time() - t0,
     }
     if not same:
