@@ -3,7 +3,8 @@
     .venv/bin/python benchmarks/bench_reliability.py
 
 - a root rotation draw (inverted angle distribution) for cone ranges from 180 deg to 1e-6 deg,
-  and the old rejection loop's draws per accepted angle (its expected count, analytic);
+  and, for comparison, the draws per accepted angle a rejection loop would need (its
+  expected count, analytic);
 - ``draw_sample`` for a whole sample;
 - the job validator (``parse_job``) and a completeness check (``sample_state``) per sample.
 """

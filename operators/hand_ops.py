@@ -1,9 +1,16 @@
 """Operators for building and driving NIMBLE hands (thin: the work is in ``rig``)."""
 
+import os
+
 import bpy
 from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 
+from ..rig.animation import animate_presets, apply_pose, bake_slerp, keyframe_pose, preset_names
+from ..rig.hand import add_hand
+from ..rig.models import default_model_path
+from ..rig.params import on_pose_changed, randomize, reset
 from ..rig.util import active_hand
+from .progress import Progress
 
 _TISSUE_ITEMS = (
     ("skin", "Skin", "The skin surface"),
@@ -59,15 +66,10 @@ class NIMBLE_OT_add_hand(bpy.types.Operator):
         # From the UI an empty path means the preferences' default model (if one is set);
         # from Python, "" is the packaged model.
         if not self.model_path:
-            from ..rig.models import default_model_path
-
             self.model_path = default_model_path()
         return self.execute(context)
 
     def execute(self, context):
-        from ..rig.hand import add_hand
-        from .progress import Progress
-
         try:
             with Progress(context, "NIMBLE add hand") as progress:
                 arm = add_hand(context, self.model_path, tuple(self.tissues), self.name,
@@ -108,10 +110,6 @@ class NIMBLE_OT_add_hand_from_files(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        import os
-
-        from ..rig.hand import add_hand
-
         path = self.filepath if self.filepath and os.path.isfile(self.filepath) else self.directory
         if not path:
             self.report({"ERROR"}, "Choose the folder with NIMBLE_DICT_9137.pkl or a .npz file")
@@ -135,8 +133,6 @@ class NIMBLE_OT_apply_pose(_HandOperator, bpy.types.Operator):
     name: StringProperty(name="Pose", description="Name of the library pose (e.g. fist)")
 
     def execute(self, context):
-        from ..rig.animation import apply_pose
-
         try:
             apply_pose(active_hand(context), self.name)
         except Exception as exc:  # noqa: BLE001
@@ -159,8 +155,6 @@ class NIMBLE_OT_randomize(_HandOperator, bpy.types.Operator):
                       default=-1, min=-1)
 
     def execute(self, context):
-        from ..rig.params import randomize
-
         randomize(active_hand(context), (self.what,), self.spread,
                   None if self.seed < 0 else self.seed)
         return {"FINISHED"}
@@ -176,8 +170,6 @@ class NIMBLE_OT_reset(_HandOperator, bpy.types.Operator):
     what: EnumProperty(name="What", items=_WHAT_ITEMS, default="pose")
 
     def execute(self, context):
-        from ..rig.params import reset
-
         reset(active_hand(context), (self.what,))
         return {"FINISHED"}
 
@@ -190,8 +182,6 @@ class NIMBLE_OT_pose_from_sliders(_HandOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from ..rig.params import on_pose_changed
-
         on_pose_changed(active_hand(context))
         return {"FINISHED"}
 
@@ -205,8 +195,6 @@ class NIMBLE_OT_keyframe_pose(_HandOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from ..rig.animation import keyframe_pose
-
         keyframe_pose(active_hand(context), context.scene.frame_current)
         return {"FINISHED"}
 
@@ -228,8 +216,6 @@ class NIMBLE_OT_animate_presets(_HandOperator, bpy.types.Operator):
         return context.window_manager.invoke_props_dialog(self)
 
     def execute(self, context):
-        from ..rig.animation import animate_presets, preset_names
-
         arm = active_hand(context)
         names = [n.strip() for n in self.names.split(",") if n.strip()] or preset_names(arm)
         if not names:
@@ -253,8 +239,6 @@ class NIMBLE_OT_bake_slerp(_HandOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from ..rig.animation import bake_slerp
-
         n = bake_slerp(active_hand(context))
         if n == 0:
             self.report({"WARNING"}, "No rotation keys to bake")

@@ -1,10 +1,17 @@
 """Export to engines (glTF / FBX), and pose / animation files in and out."""
 
+import shutil
+
+import numpy as np
+
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
+from ..rig import pose_library as lib
+from ..rig.export import export_hand
 from ..rig.util import active_hand as _active_hand
 from .hand_ops import _HandOperator
+from .progress import Progress
 
 _FORMAT_ITEMS = (
     ("GLTF", "glTF 2.0", "glTF binary (.glb) or separate (.gltf)"),
@@ -43,11 +50,6 @@ class NIMBLE_OT_export(_HandOperator, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        import numpy as np
-
-        from ..rig.export import export_hand
-        from .progress import Progress
-
         arm = _active_hand(context)
         tissues = ["skin"] + (["muscle"] if self.include_muscles else []) \
             + (["bone"] if self.include_bones else [])
@@ -96,8 +98,6 @@ class NIMBLE_OT_pose_library(_HandOperator, bpy.types.Operator):
         return self.execute(context)
 
     def execute(self, context):
-        from ..rig import pose_library as lib
-
         arm = _active_hand(context)
         try:
             if self.action == "SAVE":
@@ -131,8 +131,6 @@ class NIMBLE_OT_import_poses(_HandOperator, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        from ..rig import pose_library as lib
-
         try:
             if self.to_library:
                 path = lib.import_to_library(self.filepath)
@@ -163,10 +161,6 @@ class NIMBLE_OT_export_poses(_HandOperator, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        import shutil
-
-        from ..rig import pose_library as lib
-
         try:
             if self.library_pose:
                 src = lib.pose_path(self.library_pose)

@@ -5,6 +5,8 @@ import sys
 import time
 from contextlib import contextmanager
 
+import bpy
+
 
 class Progress:
     """``with Progress(context, "Exporting") as p: p(done, total, what)``."""
@@ -56,8 +58,6 @@ def progress_line(title, done, total, elapsed, what=""):
 def frame_progress(progress, frame_start, frame_end):
     """Report ``progress`` from the frame changes of a bake (a frame_change_post handler for
     the duration of the block)."""
-    import bpy
-
     total = max(1, frame_end - frame_start + 1)
 
     def handler(scene, *_args):

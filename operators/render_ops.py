@@ -1,10 +1,16 @@
 """Rendering operators (thin: the work is in ``rendering``): set a hand up for Cycles, apply a
 render preset, load an HDRI world, frame the camera, switch skin / x-ray / cutaway."""
 
+import numpy as np
+
 import bpy
 from bpy.props import EnumProperty, StringProperty
 
+from ..rendering import camera, material, presets, world
+from ..rig.models import get_model
+from ..rig.params import evaluated_vertices
 from ..rig.util import active_hand, hand_meshes
+from .progress import Progress
 
 
 def _settings(context):
@@ -21,10 +27,6 @@ class _HandOperator:
 
 
 def _skin_points(arm, context):
-    import numpy as np
-
-    from ..rig.params import evaluated_vertices
-
     ev = evaluated_vertices(arm, context.evaluated_depsgraph_get())
     pts = [co for _, co in ev.values()]
     if "skin" in ev:
@@ -41,15 +43,8 @@ class NIMBLE_OT_render_setup(_HandOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        import numpy as np
-
-        from ..rendering import camera, material, presets, world
-        from ..rig.models import get_model
-
         arm = active_hand(context)
         s = _settings(context)
-        from .progress import Progress
-
         try:
             with Progress(context, "NIMBLE render set-up") as progress:
                 progress(0, 4, "materials")
@@ -84,8 +79,6 @@ class NIMBLE_OT_apply_render_preset(bpy.types.Operator):
     preset: StringProperty(name="Preset", default="")
 
     def execute(self, context):
-        from ..rendering import presets
-
         name = self.preset or _settings(context).preset
         try:
             presets.apply_preset(context.scene, name)
@@ -104,8 +97,6 @@ class NIMBLE_OT_set_hdri(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from ..rendering import world
-
         s = _settings(context)
         try:
             world.setup_world(context.scene, s.hdri, s.hdri_rotation, s.hdri_strength)
@@ -129,8 +120,6 @@ class NIMBLE_OT_frame_hand(_HandOperator, bpy.types.Operator):
     ), default="PANEL")
 
     def execute(self, context):
-        from ..rendering import camera
-
         s = _settings(context)
         arm = active_hand(context)
         pts = _skin_points(arm, context)
@@ -150,8 +139,6 @@ class NIMBLE_OT_set_view_mode(_HandOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from ..rendering import material
-
         s = _settings(context)
         meshes = hand_meshes(active_hand(context))
         if material.find_skin_material(meshes.get("skin")) is None:

@@ -6,6 +6,7 @@ import bpy
 
 from ..rendering import wrinkle_bake, wrinkles
 from ..rig.util import active_hand
+from .progress import Progress, frame_progress
 
 
 class _WrinkleOperator:
@@ -38,8 +39,6 @@ class NIMBLE_OT_bake_wrinkles(_WrinkleOperator, bpy.types.Operator):
                 arm.nimble.use_wrinkles = True  # its update sets the cloth up
             if not wrinkles.is_enabled(arm):
                 wrinkles.enable_wrinkles(arm)
-            from .progress import Progress, frame_progress
-
             with Progress(context, "NIMBLE wrinkles") as progress, \
                     frame_progress(progress, scene.frame_start, scene.frame_end):
                 wrinkle_bake.bake_wrinkles(arm, scene.frame_start, scene.frame_end)

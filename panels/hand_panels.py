@@ -2,6 +2,13 @@
 
 import bpy
 
+from ..nimble_addon.appearance_semantic import CONTROLS as APPEARANCE_CONTROLS
+from ..nimble_addon.pose_controls import CONTROLS as POSE_CONTROLS
+from ..rig.animation import preset_names
+from ..rig.appearance_controls import regressor_for
+from ..rig.labels import component_labels
+from ..rig.models import get_model
+from ..rig.pose_library import user_pose_names
 from ..rig.shape import semantic_names
 from ..rig.util import active_hand
 
@@ -19,8 +26,6 @@ class _HandPanel(_NimblePanel):
 
 
 def _model_error(path):
-    from ..rig.models import get_model
-
     try:
         get_model(path)
     except Exception as exc:  # noqa: BLE001
@@ -36,8 +41,6 @@ def _vector_sliders(layout, props, name, labels, count=None):
 
 
 def _user_poses(layout):
-    from ..rig.pose_library import user_pose_names
-
     box = layout.box()
     row = box.row()
     row.label(text="My Poses")
@@ -56,17 +59,13 @@ def _user_poses(layout):
 
 
 def _pose_controls(layout, props):
-    from ..nimble_addon.pose_controls import CONTROLS
-
     col = layout.column(align=True)
-    for i, (_, label, _) in enumerate(CONTROLS):
+    for i, (_, label, _) in enumerate(POSE_CONTROLS):
         col.prop(props, "pose_controls", index=i, text=label, slider=True)
 
 
 def _component_label(arm, what):
     """i -> the slider label of component i of θ / β / α (its measured effect, if known)."""
-    from ..rig.labels import component_labels
-
     labels = component_labels(arm, what)
     return lambda i: labels[i] if i < len(labels) else f"Component {i + 1}"
 
@@ -109,8 +108,6 @@ class VIEW3D_PT_nimble_pose(_HandPanel, bpy.types.Panel):
     bl_idname = "VIEW3D_PT_nimble_pose"
 
     def draw(self, context):
-        from ..rig.animation import preset_names
-
         layout = self.layout
         arm = active_hand(context)
         props = arm.nimble
@@ -168,12 +165,9 @@ class VIEW3D_PT_nimble_appearance(_HandPanel, bpy.types.Panel):
         row.operator("nimble.randomize", text="Random Appearance",
                      icon="MOD_NOISE").what = "appearance"
         row.operator("nimble.reset", text="Reset", icon="LOOP_BACK").what = "appearance"
-        from ..nimble_addon.appearance_semantic import CONTROLS
-        from ..rig.appearance_controls import regressor_for
-
         if regressor_for(active_hand(context)) is not None:
             col = layout.column(align=True)
-            for i, (_, label, _) in enumerate(CONTROLS):
+            for i, (_, label, _) in enumerate(APPEARANCE_CONTROLS):
                 col.prop(props, "appearance_controls", index=i, text=label)
             layout.label(text="Components")
         _vector_sliders(layout, props, "alpha", _component_label(active_hand(context), "alpha"))

@@ -3,6 +3,8 @@
 import bpy
 from bpy.props import StringProperty
 
+from ..nimble_addon.loading import PACKAGED_MODEL_PATH
+
 ADDON_PACKAGE = __package__.rpartition(".")[0]
 
 
@@ -29,8 +31,6 @@ class NIMBLE_AP_preferences(bpy.types.AddonPreferences):
         layout = self.layout
         layout.prop(self, "default_model_path")
         layout.prop(self, "hdri_folder")
-        from ..nimble_addon.loading import PACKAGED_MODEL_PATH
-
         if PACKAGED_MODEL_PATH.is_file():
             layout.label(text="Packaged model installed", icon="CHECKMARK")
         else:

@@ -9,7 +9,8 @@ from ..nimble_addon.constants import N_APPEARANCE_PCA, N_POSE_PCA, N_SHAPE_PCA
 from ..nimble_addon.pose_controls import N_CONTROLS, VALUE_MAX, VALUE_MIN
 from ..rendering import material as skin_material
 from ..rendering import wrinkles
-from ..rig import params
+from ..rig import appearance_controls, ik, params
+from ..rig.appearance_controls import sync_from_alpha
 from ..rig.util import tag_hand
 
 
@@ -29,8 +30,6 @@ def _alpha(self, context):
         skin_material.on_alpha_changed(arm)
     except Exception as exc:  # noqa: BLE001 - an update callback must not raise
         print(f"NIMBLE: {arm.name}: could not update the skin material: {exc}")
-    from ..rig.appearance_controls import sync_from_alpha
-
     sync_from_alpha(arm)
     tag_hand(arm)
 
@@ -57,14 +56,10 @@ def _semantic(self, context):
 
 
 def _appearance_controls(self, context):
-    from ..rig import appearance_controls
-
     appearance_controls.on_controls_changed(self.id_data)
 
 
 def _ik(self, context):
-    from ..rig import ik
-
     ik.on_ik_changed(self.id_data)
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import bpy
 from bpy.props import EnumProperty, FloatProperty, PointerProperty
 
+from ..rendering import material, world
 from ..rig.util import active_hand, hand_meshes
 
 _ROOT = Path(__file__).resolve().parents[1]
@@ -42,8 +43,6 @@ _HDRI_ENUM = []
 
 def _hdri_enum(self, context):
     """The shipped maps, then those of the preferences' HDRI folder."""
-    from ..rendering import world
-
     items = list(HDRI_ITEMS)
     try:
         for name in sorted(world.user_maps(world.preference_dirs())):
@@ -55,8 +54,6 @@ def _hdri_enum(self, context):
 
 
 def _world_update(self, context):
-    from ..rendering import world
-
     if context.scene.world is not None and context.scene.world.get("nimble_hdri"):
         try:
             world.setup_world(context.scene, self.hdri, self.hdri_rotation, self.hdri_strength)
@@ -65,8 +62,6 @@ def _world_update(self, context):
 
 
 def _view_update(self, context):
-    from ..rendering import material
-
     arm = active_hand(context)
     if arm is not None:
         material.set_view_mode(hand_meshes(arm), self.view_mode,
@@ -96,15 +91,11 @@ class NimbleRenderSettings(bpy.types.PropertyGroup):
 
     @classmethod
     def register(cls):
-        from ..rendering import material
-
         bpy.types.Scene.nimble_render = PointerProperty(type=cls)
         material.register_handlers()
 
     @classmethod
     def unregister(cls):
-        from ..rendering import material
-
         material.unregister_handlers()
         del bpy.types.Scene.nimble_render
 

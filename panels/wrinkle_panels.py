@@ -2,6 +2,7 @@
 
 import bpy
 
+from ..rendering import wrinkles
 from ..rig.util import active_hand
 from .hand_panels import _HandPanel
 
@@ -12,8 +13,6 @@ class VIEW3D_PT_nimble_wrinkles(_HandPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        from ..rendering import wrinkles
-
         layout = self.layout
         arm = active_hand(context)
         layout.prop(arm.nimble, "use_wrinkles", text="Skin Wrinkles (Cloth)")

@@ -16,21 +16,27 @@ import numpy as np
 
 import bpy
 
+from ..nimble_addon import ModelNotFoundError
 from ..nimble_addon import dataset as ds
 from ..nimble_addon import exr_passes
 from ..nimble_addon import ground_truth as gt
 from ..nimble_addon import pass_index as pidx
 from ..nimble_addon.dataset import sequences as seq
+from ..nimble_addon.dataset.selection import selected_indices, units_to_render
 from ..nimble_addon.distributed import claims as dclaims
 from ..nimble_addon.distributed import workers as dworkers
 from ..nimble_addon.png_io import png_bytes
+from ..nimble_addon.pose_limits import PoseSource
 from . import camera as rcam
+from . import capture_post
 from . import devices as rdevices
+from . import exposure as rexp
+from . import occluders as rocc
 from . import presets as rpresets
 from . import wrinkle_bake
 from . import world as rworld
 from . import wrinkles as rwrinkles
-from .scene import HandScene, load_model_for, set_extra_light
+from .scene import LIGHT_NAME, HandScene, load_model_for, set_extra_light
 
 
 def validate(job_path, out_dir, shard="0/1", model=None, device=None):
@@ -38,8 +44,6 @@ def validate(job_path, out_dir, shard="0/1", model=None, device=None):
     model (``model``: a path that replaces the job's; ``device``: a device that replaces
     the job's). Returns (job, shard tuple, model). Raises ds.JobError with a message naming
     the problem."""
-    from ..nimble_addon import ModelNotFoundError
-
     shard_t = ds.parse_shard(shard)
     # HDRI names are checked here: the job's own folders add to them.
     job = ds.load_job(job_path, presets=rpresets.preset_names())
@@ -151,8 +155,6 @@ class BatchRenderer:
         self.hdri_names = sorted(self.hdri_kinds)
         self.capture = effective_capture(job)
         self.backgrounds = rworld.backdrop_images(job.backgrounds)
-        from ..nimble_addon.pose_limits import PoseSource
-
         self.poses = PoseSource(model, job.pose_source, job.pose_noise, job.pose_file or None,
                                 job.pose_check)
         if self.poses.unchecked_reason:
@@ -230,8 +232,6 @@ class BatchRenderer:
                 for tissue, obj in hand.meshes.items():  # a new armature and meshes
                     obj.pass_index = pidx.object_index(self.hands.index(hand), tissue)
                 if self.job.wrinkles:
-                    from . import wrinkles as rwrinkles
-
                     rwrinkles.enable_with_collision(hand.armature)
             if traj is None:
                 hand.set_params(theta=h["theta"], beta=h["beta"], alpha=h["alpha"],
@@ -267,130 +267,23 @@ class BatchRenderer:
         claim = self._claim
         t0 = time.perf_counter()
         job, scene = self.job, self.scene
-        s = ds.draw_sample(job, index, self.hdri_names, self.hdri_kinds, self.poses,
-                           self.capture, len(self.backgrounds))
-        sample_id = s["id"]
-        if frame is not None:
-            s = dict(s, id=seq.frame_id(sample_id, frame))
+        s, sample_id = self._draw(index, frame)
         sid = s["id"]
-        self._pose_hands(s, frame)
-        if job.view == "cutaway":
-            for hand in self.hands:
-                hand.set_view("cutaway")
         cap = s["capture"] or {}
-        rworld.setup_world(scene, s["hdri"], s["hdri_rotation"], s["hdri_strength"],
-                           white_balance=cap.get("white_balance", 0.0),
-                           gain_error=cap.get("white_balance_error"), dirs=self.hdri_dirs)
-        pts = (np.concatenate([hand.skin_points_world() for hand in self.hands])
-               if frame is None else self._sequence_points(s))
-        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-        set_extra_light(scene, s["light"], target=centre)
-        c = s["camera"]
-        direction = ds.clear_of_forearm(ds.direction_from_angles(c["azimuth"], c["elevation"]),
-                                        self.hand.joints_world() if frame is None
-                                        else self._sequence_start_joints(s),
-                                        job.forearm_clearance_deg)
-        rcam.frame_hand(scene, pts, direction=direction, roll_deg=c["roll"],
-                        focal_mm=c["focal_mm"], margin=c["margin"])
-        cam_origin = np.array(scene.camera.matrix_world)[:3, 3]
-        kp3 = self.hand.joints_world()[list(ds.KEYPOINT21_FROM_JOINT25)]
-        from . import occluders as rocc
-
-        occ_objs = rocc.place(scene, s["occluders"], kp3, cam_origin, pts)
-        rcam.set_depth_of_field(scene, cap.get("dof"), centre)
-        moving = [o for h in self.hands
-                  for o in ([h.armature] if h.armature is not None else h.meshes.values())]
-        rcam.set_motion_blur(scene, moving, cap.get("motion_blur"),
-                             float(np.linalg.norm(np.ptp(pts, axis=0))))
-        scene.cycles.seed = s["seed"] % (2 ** 31)
+        pts, cam_origin, occ_objs = self._stage(s, frame, cap)
         t_render = time.perf_counter()
-        exposure = None
-        if s["exposure"] is not None:
-            from . import exposure as rexp
-            from .scene import LIGHT_NAME
-
-            exposure, kept = rexp.meter(scene, self.out / f"{sid}.exposure.exr", s["exposure"],
-                                        job.exposure_settings(), LIGHT_NAME, occ_objs)
-            if len(kept) < len(occ_objs):  # they hid too much of the hand
-                s["occluders"] = s["occluders"][:len(kept)]
-                for o in occ_objs[len(kept):]:
-                    bpy.data.objects.remove(o)
-                occ_objs = kept
+        exposure, occ_objs = self._meter(s, sid, occ_objs)
         meter_s = time.perf_counter() - t_render
-        bg = s["background"]
-        if bg is not None:
-            # The photo's mid-grey lands where the meter put the hand's grey card.
-            key = s["exposure"]["key"] if s["exposure"] else 0.18
-            bg = dict(bg, path=str(self.backgrounds[bg["image"]]),
-                      strength=bg["brightness"] * key / 0.18)
-            s["background"] = {**bg, "file": bg["path"]}
-        rworld.set_backdrop(scene, bg)
-        exr_tmp = None
+        self._set_background(s)
         passes = job.exr_passes()
-        # The EXR holds every enabled pass (Blender writes it while rendering); with exposure
-        # metering it is always written (Combined + Object Index) to measure the hand.
-        measure = exposure is not None
-        if measure:
-            scene.view_layers[0].use_pass_object_index = True
-        if passes or measure:
-            exr_tmp = ds.temp_path(self.out / f"{sid}.exr")
-            _exr_settings(scene)
-            scene.render.filepath = str(exr_tmp)
-            scene.render.use_file_extension = False
-        wrinkle_bake.bake_before_render(scene)  # no-op unless a hand has wrinkles on
-        if claim is not None and not claim.renew():
-            raise ClaimLost(sid)
-        t_final = time.perf_counter()
-        try:
-            bpy.ops.render.render(write_still=exr_tmp is not None)
-        except BaseException:
-            if exr_tmp is not None:
-                exr_tmp.unlink(missing_ok=True)
-            raise
-        render_s = time.perf_counter() - t_final + meter_s
-        if measure:
-            lum, n_px = rexp.read_hand_luminance(exr_tmp)
-            exposure["hand_luminance"] = round(lum, 6)
-            exposure["hand_pixels"] = n_px
-            if not passes:
-                exr_tmp.unlink(missing_ok=True)
-            scene.view_layers[0].use_pass_object_index = "tissue_index" in passes
+        exr_tmp, render_s = self._render(sid, passes, exposure, claim)
+        render_s += meter_s
         K, w2c = rcam.camera_matrices(scene)
         r = scene.render
         size = (int(r.resolution_x * r.resolution_percentage / 100),
                 int(r.resolution_y * r.resolution_percentage / 100))
-        files = {}
-        png = self.out / f"{sid}.png"
-        if cap.get("noise") or cap.get("jpeg_quality"):
-            from . import capture_post
-
-            ds.atomic_write_with(png, lambda p: capture_post.save(scene, p, cap, _save_png))
-        else:
-            ds.atomic_write_with(png, lambda p: _save_png(scene, p))
-        files[png.name] = ds.file_record(png)
-        if passes:
-            exr = self.out / f"{sid}.exr"
-            if not exr_tmp.is_file() or exr_tmp.stat().st_size == 0:
-                raise OSError(f"{exr}: Blender wrote no EXR")
-            if bpy.app.version < (5, 0, 0):  # Blender 4.x: the same layout as 5.x
-                exr_passes.to_pass_parts(exr_tmp)
-            ds.finish_temp(exr_tmp, exr)
-            files[exr.name] = ds.file_record(exr)
-        if "amodal" in job.passes:
-            masks = self.out / f"{sid}.masks.exr"
-            ds.atomic_write_with(masks, lambda p: self._write_amodal(p, size, sid))
-            files[masks.name] = ds.file_record(masks)
-        records, hand_ids = gt.annotate_hands(
-            self.model, [(h.output, h.matrix_world()) for h in self.hands], K, w2c, size)
-        for rec, h in zip(records, s["hands"]):
-            rec.update({k: h[k] for k in ("theta", "beta", "alpha", "root_rotation", "offset",
-                                          "person")})
-            rec["object_pass_index"] = pidx.hand_object_indices(rec["hand_index"])
-            if frame is not None:
-                rec["pose_aa"] = self.trajectories(s)[rec["hand_index"]][frame]
-        hand_png = self.out / f"{sid}.hands.png"
-        ds.atomic_write_bytes(hand_png, png_bytes(hand_ids))
-        files[hand_png.name] = ds.file_record(hand_png)
+        files = self._write_images(sid, cap, passes, exr_tmp, size)
+        records, hand_png = self._hand_records(s, frame, (K, w2c, size), files)
         for rec in records:  # keypoints behind an occluder are hidden (COCO 1)
             hidden = rocc.blocked(occ_objs, cam_origin, rec["keypoints_3d"])
             rec["keypoints_visibility"] = [1 if b and v == 2 else v for v, b in
@@ -431,6 +324,151 @@ class BatchRenderer:
         ds.atomic_write_json(self.out / f"{sid}.json", ann)
         return time.perf_counter() - t0, render_s + self._amodal_seconds
 
+    def _draw(self, index, frame):
+        """The sample (a frame's, with its own id) drawn and its hands posed ->
+        (sample, the sample's id)."""
+        s = ds.draw_sample(self.job, index, self.hdri_names, self.hdri_kinds, self.poses,
+                           self.capture, len(self.backgrounds))
+        sample_id = s["id"]
+        if frame is not None:
+            s = dict(s, id=seq.frame_id(sample_id, frame))
+        self._pose_hands(s, frame)
+        if self.job.view == "cutaway":
+            for hand in self.hands:
+                hand.set_view("cutaway")
+        return s, sample_id
+
+    def _stage(self, s, frame, cap):
+        """World, extra light, camera, occluders, depth of field, motion blur and seed of
+        sample ``s`` -> (hand skin points (N, 3), camera origin (3,), occluder objects)."""
+        job, scene = self.job, self.scene
+        rworld.setup_world(scene, s["hdri"], s["hdri_rotation"], s["hdri_strength"],
+                           white_balance=cap.get("white_balance", 0.0),
+                           gain_error=cap.get("white_balance_error"), dirs=self.hdri_dirs)
+        pts = (np.concatenate([hand.skin_points_world() for hand in self.hands])
+               if frame is None else self._sequence_points(s))
+        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        set_extra_light(scene, s["light"], target=centre)
+        c = s["camera"]
+        direction = ds.clear_of_forearm(ds.direction_from_angles(c["azimuth"], c["elevation"]),
+                                        self.hand.joints_world() if frame is None
+                                        else self._sequence_start_joints(s),
+                                        job.forearm_clearance_deg)
+        rcam.frame_hand(scene, pts, direction=direction, roll_deg=c["roll"],
+                        focal_mm=c["focal_mm"], margin=c["margin"])
+        cam_origin = np.array(scene.camera.matrix_world)[:3, 3]
+        kp3 = self.hand.joints_world()[list(ds.KEYPOINT21_FROM_JOINT25)]
+        occ_objs = rocc.place(scene, s["occluders"], kp3, cam_origin, pts)
+        rcam.set_depth_of_field(scene, cap.get("dof"), centre)
+        moving = [o for h in self.hands
+                  for o in ([h.armature] if h.armature is not None else h.meshes.values())]
+        rcam.set_motion_blur(scene, moving, cap.get("motion_blur"),
+                             float(np.linalg.norm(np.ptp(pts, axis=0))))
+        scene.cycles.seed = s["seed"] % (2 ** 31)
+        return pts, cam_origin, occ_objs
+
+    def _meter(self, s, sid, occ_objs):
+        """Exposure metering (when the sample has it) -> (exposure record or None, the
+        occluders kept: those hiding too much of the hand are removed)."""
+        if s["exposure"] is None:
+            return None, occ_objs
+        exposure, kept = rexp.meter(self.scene, self.out / f"{sid}.exposure.exr",
+                                    s["exposure"], self.job.exposure_settings(), LIGHT_NAME,
+                                    occ_objs)
+        if len(kept) < len(occ_objs):  # they hid too much of the hand
+            s["occluders"] = s["occluders"][:len(kept)]
+            for o in occ_objs[len(kept):]:
+                bpy.data.objects.remove(o)
+        return exposure, kept
+
+    def _set_background(self, s):
+        """The sample's background photo behind the hand (or none)."""
+        bg = s["background"]
+        if bg is not None:
+            # The photo's mid-grey lands where the meter put the hand's grey card.
+            key = s["exposure"]["key"] if s["exposure"] else 0.18
+            bg = dict(bg, path=str(self.backgrounds[bg["image"]]),
+                      strength=bg["brightness"] * key / 0.18)
+            s["background"] = {**bg, "file": bg["path"]}
+        rworld.set_backdrop(self.scene, bg)
+
+    def _render(self, sid, passes, exposure, claim):
+        """Render the sample (wrinkles baked first); the hand's luminance goes into
+        ``exposure``. Returns (the EXR written, or None, render seconds)."""
+        scene = self.scene
+        exr_tmp = None
+        # The EXR holds every enabled pass (Blender writes it while rendering); with exposure
+        # metering it is always written (Combined + Object Index) to measure the hand.
+        measure = exposure is not None
+        if measure:
+            scene.view_layers[0].use_pass_object_index = True
+        if passes or measure:
+            exr_tmp = ds.temp_path(self.out / f"{sid}.exr")
+            _exr_settings(scene)
+            scene.render.filepath = str(exr_tmp)
+            scene.render.use_file_extension = False
+        wrinkle_bake.bake_before_render(scene)  # no-op unless a hand has wrinkles on
+        if claim is not None and not claim.renew():
+            raise ClaimLost(sid)
+        t_final = time.perf_counter()
+        try:
+            bpy.ops.render.render(write_still=exr_tmp is not None)
+        except BaseException:
+            if exr_tmp is not None:
+                exr_tmp.unlink(missing_ok=True)
+            raise
+        render_s = time.perf_counter() - t_final
+        if measure:
+            lum, n_px = rexp.read_hand_luminance(exr_tmp)
+            exposure["hand_luminance"] = round(lum, 6)
+            exposure["hand_pixels"] = n_px
+            if not passes:
+                exr_tmp.unlink(missing_ok=True)
+            scene.view_layers[0].use_pass_object_index = "tissue_index" in passes
+        return exr_tmp, render_s
+
+    def _write_images(self, sid, cap, passes, exr_tmp, size):
+        """The PNG (with the capture effects), the EXR passes and the amodal masks ->
+        {file name: record}."""
+        scene, job = self.scene, self.job
+        files = {}
+        png = self.out / f"{sid}.png"
+        if cap.get("noise") or cap.get("jpeg_quality"):
+            ds.atomic_write_with(png, lambda p: capture_post.save(scene, p, cap, _save_png))
+        else:
+            ds.atomic_write_with(png, lambda p: _save_png(scene, p))
+        files[png.name] = ds.file_record(png)
+        if passes:
+            exr = self.out / f"{sid}.exr"
+            if not exr_tmp.is_file() or exr_tmp.stat().st_size == 0:
+                raise OSError(f"{exr}: Blender wrote no EXR")
+            if bpy.app.version < (5, 0, 0):  # Blender 4.x: the same layout as 5.x
+                exr_passes.to_pass_parts(exr_tmp)
+            ds.finish_temp(exr_tmp, exr)
+            files[exr.name] = ds.file_record(exr)
+        if "amodal" in job.passes:
+            masks = self.out / f"{sid}.masks.exr"
+            ds.atomic_write_with(masks, lambda p: self._write_amodal(p, size, sid))
+            files[masks.name] = ds.file_record(masks)
+        return files
+
+    def _hand_records(self, s, frame, camera, files):
+        """Every hand's ground truth (``gt.annotate_hands``) with its parameters, and the
+        hand-id mask written -> (records, mask path). camera: (K, w2c, size)."""
+        K, w2c, size = camera
+        records, hand_ids = gt.annotate_hands(
+            self.model, [(h.output, h.matrix_world()) for h in self.hands], K, w2c, size)
+        for rec, h in zip(records, s["hands"]):
+            rec.update({k: h[k] for k in ("theta", "beta", "alpha", "root_rotation", "offset",
+                                          "person")})
+            rec["object_pass_index"] = pidx.hand_object_indices(rec["hand_index"])
+            if frame is not None:
+                rec["pose_aa"] = self.trajectories(s)[rec["hand_index"]][frame]
+        hand_png = self.out / f"{s['id']}.hands.png"
+        ds.atomic_write_bytes(hand_png, png_bytes(hand_ids))
+        files[hand_png.name] = ds.file_record(hand_png)
+        return records, hand_png
+
     _amodal_seconds = 0.0
 
     def _write_amodal(self, path, size, sid):
@@ -438,7 +476,7 @@ class BatchRenderer:
         index pass and write the masks as one EXR (UINT channels): ``skin`` (0/1),
         ``muscle_group`` (0 = none, 1..7), ``bone_part`` (0 = none, 1..20) for hand 0, and
         ``hand<k>.skin`` etc. for hand k >= 1. Counted as Cycles time."""
-        import OpenEXR
+        import OpenEXR  # deferred: only EXR passes need it (not in a stock Blender)
 
         scene, vl = self.scene, self.scene.view_layers[0]
         c = scene.cycles
@@ -585,14 +623,7 @@ def run_batch(job_path, out_dir, shard="0/1", only=None, force=False, builder=No
     if job.wrinkles and builder == "mesh":
         raise ds.JobError("'wrinkles': needs the rig builder (the cloth runs on the rigged "
                           "skin); drop --builder mesh")
-    indices = ds.shard_indices(job.indices(), shard_t)
-    if only:
-        wanted = set(only)
-        known = {ds.sample_id(job, i): i for i in job.indices()}
-        bad = sorted(w for w in wanted if w not in known)
-        if bad:
-            raise ds.JobError(f"--only: not sample ids of this job: {bad}")
-        indices = [known[w] for w in sorted(wanted)]
+    indices = selected_indices(job, shard_t, only)
     n_frames = seq.n_frames(job)
 
     def unit_ids(i):  # a still's id, or a sequence sample's frame ids
@@ -610,18 +641,9 @@ def run_batch(job_path, out_dir, shard="0/1", only=None, force=False, builder=No
         backend = rdevices.resolve(job.device, log=log)
     except rdevices.DeviceError as exc:
         raise ds.JobError(str(exc)) from None
-    digest = job.digest()
     units = [(i, None if job.kind == "still" else f, uid)
              for i in indices for f, uid in enumerate(unit_ids(i))]
-    states = {uid: ("incomplete" if not out.is_dir() else ds.sample_state(out, uid, digest))
-              for _, _, uid in units}
-    foreign = [uid for uid, st in states.items() if st == "foreign"]
-    if foreign and not force:
-        raise ds.JobError(f"--out {out}: holds sample(s) of a different job "
-                          f"({', '.join(foreign[:5])}{' ...' if len(foreign) > 5 else ''}: "
-                          f"another job digest than {digest}); use another folder, or --force "
-                          "to replace them")
-    todo = [u for u in units if force or states[u[2]] != "complete"]
+    todo = units_to_render(out, job.digest(), units, force)
     stats = {"planned": len(ids), "skipped": len(ids) - len(todo), "rendered": 0,
              "failed": 0, "held_elsewhere": 0, "setup_seconds": 0.0, "render_seconds": 0.0,
              "wall_seconds": 0.0, "device": backend}

@@ -17,12 +17,13 @@ from ..nimble_addon import capture as cap
 from ..nimble_addon import dataset as ds
 from ..nimble_addon import exr_passes
 from ..nimble_addon.pass_index import skin_mask
+from . import world as rworld
 
 
 def read_layers(path):
     """{"combined" (H, W, 3), "albedo" (H, W, 3) or None, "index" (H, W)} from a multilayer
     EXR that Blender wrote (top row first)."""
-    import OpenEXR
+    import OpenEXR  # deferred: only EXR passes need it (not in a stock Blender)
 
     if bpy.app.version < (5, 0, 0):  # Blender 4.x writes one part: rewrite it as 5.x does
         exr_passes.to_pass_parts(path)
@@ -99,8 +100,6 @@ def prepass(scene, out_path, pixels=64, samples=8):
 
 def scale_light(scene, factor, light_name):
     """Multiply the world's Background strength and the extra light's power by ``factor``."""
-    from . import world as rworld
-
     rworld.set_background_strength(scene, rworld.background_strength(scene) * factor)
     obj = scene.objects.get(light_name)
     if obj is not None and not obj.hide_render:

@@ -9,6 +9,8 @@ import math
 import numpy as np
 
 import bpy
+from mathutils import Vector
+from mathutils.bvhtree import BVHTree
 
 from ..nimble_addon.pass_index import OCCLUDER_INDEX
 
@@ -125,9 +127,6 @@ def place(scene, occluders, keypoints, camera_origin, hand_points):
 
 def blocked(objs, camera_origin, points):
     """(K,) bool: the camera ray to each point hits an occluder before the point."""
-    from mathutils import Vector
-    from mathutils.bvhtree import BVHTree
-
     out = np.zeros(len(points), dtype=bool)
     if not objs:
         return out

@@ -10,6 +10,7 @@ enabled already) and exits with ``cli_main``'s code.
 import importlib.util
 import sys
 from pathlib import Path
+import os
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -41,8 +42,6 @@ def exit_process(code=0):
     clean-up at interpreter exit once add-on classes are registered ("Not freed memory
     blocks", then SIGSEGV), which would replace the exit code; there the process ends at once
     after flushing the output."""
-    import os
-
     bpy = sys.modules.get("bpy")
     version = getattr(getattr(bpy, "app", None), "version", (5, 0, 0))
     if tuple(version) < (5, 0, 0) and not getattr(bpy.app, "binary_path", ""):

@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 import bpy
+from mathutils import Vector
 
 from ..nimble_addon.armature import part_labels
 from ..nimble_addon.colour import kelvin_rgb
@@ -25,6 +26,10 @@ from ..nimble_addon.constants import (
     TISSUES_OUTSIDE_IN,
     model_to_blender,
 )
+from ..nimble_addon.forearm import forearm_supported
+from ..nimble_addon.handedness import check_side
+from ..nimble_addon.handedness import faces as side_faces
+from ..nimble_addon.mano import has_mano
 from ..nimble_addon.mesh import planar_uv
 from ..rig.hand import add_hand
 from ..rig.models import get_model
@@ -32,6 +37,8 @@ from ..rig.params import set_hand_params
 from ..rig.pose import set_pose_aa
 from ..rig.util import hand_meshes
 from . import material as rmat
+from .annotate import keypoint_visibility, skin_bvh
+from .forearm import ForearmObject
 
 TISSUES = TISSUES_OUTSIDE_IN
 LIGHT_NAME = "NIMBLE Light"
@@ -69,13 +76,9 @@ class HandScene:
         self.alpha = np.zeros(N_APPEARANCE_PCA)
         self.root_rotation = np.zeros(3)
         self.armature = None
-        from ..nimble_addon.handedness import check_side
-
         self.side = check_side(side)  # right or left (the mirror image; see set_side)
         self.name = name
         self.offset = np.zeros(3)  # world metres (set_offset)
-        from ..nimble_addon.mano import has_mano
-
         self.mano = has_mano(self.model)  # annotate the skin in MANO's topology too
         # Skin-muscle collision handling in the core's forward pass (mesh builder; the rig
         # has its own collision modifier, armature.nimble.use_collision).
@@ -89,9 +92,6 @@ class HandScene:
                                                        alpha=self.alpha, name=name, pack=False)
         self.forearm = None
         if forearm_mm and builder == "mesh" and "skin" in self.meshes:
-            from ..nimble_addon.forearm import forearm_supported
-            from .forearm import ForearmObject
-
             if forearm_supported(self.model):
                 self.forearm = ForearmObject(self.scene, self.model, self.meshes["skin"],
                                              self.skin_material, forearm_mm, name, model_to_blender,
@@ -111,8 +111,6 @@ class HandScene:
         self.meshes = hand_meshes(self.armature)
 
     def _build_meshes(self, name):
-        from ..nimble_addon.handedness import faces as side_faces
-
         model = self.model
         out = model.forward(side=self.side)
         self.meshes = {}
@@ -200,15 +198,11 @@ class HandScene:
     def set_side(self, side):
         """Make this hand a right or a left hand (keeps θ, β, α, root and offset): the meshes
         are rebuilt for the side (the rig builder builds a new armature)."""
-        from ..nimble_addon.handedness import check_side
-
         side = check_side(side)
         if side == self.side:
             return
         self.side = side
         if self.builder == "mesh":  # same vertices and edges: re-wind the loops in place
-            from ..nimble_addon.handedness import faces as side_faces
-
             for tissue, obj in self.meshes.items():
                 me = obj.data
                 me.loops.foreach_set("vertex_index", np.asarray(
@@ -304,8 +298,6 @@ class HandScene:
     def keypoint_visibility(self, camera_origin, keypoints):
         """(visible (K,), distance to the skin (K,)) for world keypoints (K, 3); see
         rendering.annotate. Uses the core's skin surface (what is rendered)."""
-        from .annotate import keypoint_visibility, skin_bvh
-
         skin = model_to_blender(self._out.skin_v[0], self._matrix_world())
         bvh = skin_bvh(skin, self.model.skin_f)
         return keypoint_visibility(bvh, camera_origin, keypoints)
@@ -353,8 +345,6 @@ def set_extra_light(scene, light, target=(0.0, 0.0, 0.0)):
     data.color = kelvin_rgb(light["temperature_k"])
     az, el = math.radians(light["azimuth"]), math.radians(light["elevation"])
     d = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
-    from mathutils import Vector
-
     pos = np.asarray(target) + d * light["distance"]
     obj.location = pos.tolist()
     obj.rotation_mode = "QUATERNION"

@@ -28,6 +28,7 @@ What is added (all named here, nothing else is touched):
 import numpy as np
 
 import bpy
+from mathutils.bvhtree import BVHTree
 
 from ..nimble_addon import MUSCLE_GROUP_NAMES
 from ..nimble_addon import wrinkle_weights as ww
@@ -451,8 +452,6 @@ def evaluated_co(obj, depsgraph=None):
 
 def surface_distances(points, surface_co, faces):
     """(M,) distances from points to the triangle surface (surface_co, faces), same units."""
-    from mathutils.bvhtree import BVHTree
-
     tree = BVHTree.FromPolygons(np.asarray(surface_co).tolist(), np.asarray(faces).tolist())
     return np.array([tree.find_nearest(p)[3] for p in np.asarray(points)], dtype=np.float64)
 

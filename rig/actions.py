@@ -2,6 +2,7 @@
 whose F-curves hang off the action itself on 4.2 and 4.3."""
 
 import bpy
+from bpy_extras import anim_utils
 
 
 def slotted():
@@ -28,8 +29,6 @@ def fcurves_of(id_block):
     slot = ad.action_slot
     if slot is None:
         return None
-    from bpy_extras import anim_utils
-
     cb = anim_utils.action_get_channelbag_for_slot(ad.action, slot)
     return None if cb is None else cb.fcurves
 

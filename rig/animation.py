@@ -9,6 +9,7 @@ from ..nimble_addon.armature import bone_quaternion_path
 from ..nimble_addon.rotations import quat_continuity, quat_normalize, slerp
 from . import pose as pose_mod
 from . import side as side_mod
+from .actions import fcurves_of
 from .models import get_model
 from .util import tag_hand
 
@@ -46,8 +47,6 @@ def apply_pose(arm, name, update=True):
 
 # --------------------------------------------------------------------------- keyframes
 def quat_fcurves(arm, bone_name):
-    from .actions import fcurves_of
-
     fcurves = fcurves_of(arm)  # slotted (4.4+) or legacy (4.2, 4.3) actions
     if fcurves is None:
         return None

@@ -5,6 +5,7 @@ import numpy as np
 
 from ..nimble_addon.appearance_semantic import load_regressor
 from .models import get_model
+from .params import set_hand_params
 
 
 def regressor_for(arm):
@@ -26,8 +27,6 @@ def on_controls_changed(arm):
     reg = regressor_for(arm)
     if reg is None:
         return
-    from .params import set_hand_params
-
     set_hand_params(arm, alpha=np.clip(reg.alpha(arm.nimble.appearance_controls), -10, 10),
                     update=False)
 

@@ -32,6 +32,8 @@ from ..nimble_addon.armature import (
 from ..nimble_addon.constants import N_BONES
 from ..nimble_addon.rotations import aa_to_matrix, quat_continuity
 from . import pose as pose_mod
+from . import side as side_mod
+from .actions import ensure_action, fcurve_new
 from .util import hand_meshes
 
 FORMATS = ("GLTF", "FBX")
@@ -57,8 +59,6 @@ def sample_animation(arm, frames, progress=None):
     continuous per bone) on ``frames``. Restores the current frame."""
     scene = bpy.context.scene
     current = scene.frame_current, scene.frame_subframe
-    from . import side as side_mod
-
     orient = pose_mod.bone_orientations(arm)
     axes = side_mod.axes(arm)
     aas, quats = [], []
@@ -82,8 +82,6 @@ def sample_animation(arm, frames, progress=None):
 def _key_curves(id_block, path, values_by_index, frames, name, interpolation="LINEAR"):
     """Key ``path[index]`` of ``id_block`` at ``frames`` with the (F,) value arrays in
     ``values_by_index`` ({index: values}); index None for a scalar property."""
-    from .actions import ensure_action, fcurve_new
-
     action = ensure_action(id_block, name)
     for index, values in values_by_index.items():
         fc = fcurve_new(id_block, action, path, 0 if index is None else index,
@@ -125,8 +123,6 @@ def build_export_copy(arm, tissues=("skin",), frames=(1,), correctives="KEYS", p
             pb.rotation_mode = "QUATERNION"
             for c in list(pb.constraints):
                 pb.constraints.remove(c)
-        from . import side as side_mod
-
         for b, name in enumerate(side_mod.bone_names(arm)):
             path = f'pose.bones["{name}"].rotation_quaternion'
             _key_curves(arm_copy, path, {i: quats[:, b, i] for i in range(4)}, frames,

@@ -24,7 +24,7 @@ from ..nimble_addon.constants import (
     model_to_blender,
 )
 from ..nimble_addon.constants import TISSUES as MODEL_TISSUE_ORDER  # the vertex order
-from ..nimble_addon.handedness import mirror_blender
+from ..nimble_addon.handedness import check_side, mirror_blender
 from ..nimble_addon.mesh import outward_faces
 from . import collision
 from . import plain_materials as mats
@@ -92,8 +92,6 @@ def add_hand(context, model_path="", tissues=TISSUES, name="NIMBLE Hand", side="
     tissues = tuple(t for t in TISSUES if t in {str(x).lower() for x in tissues})
     if not tissues:
         raise ValueError("tissues: choose at least one of 'skin', 'muscle', 'bone'")
-    from ..nimble_addon.handedness import check_side
-
     side = check_side(side)
     data = get_rig_data(model_path)  # raises before anything is created
     keep_path = stored_path(model_path)

@@ -13,7 +13,7 @@ from mathutils import Vector
 
 from ..nimble_addon.constants import BONE_NAMES
 from ..nimble_addon.fingertip_ik import pole_angle, pole_name, target_name
-
+from . import pose as pose_mod
 from . import side as side_mod
 from .util import tag_hand
 
@@ -100,8 +100,6 @@ def remove_fingertip_ik(arm, keep_pose=True, context=None):
     into the bones' own channels (the pose stays where IK put it)."""
     context = context or bpy.context
     if keep_pose:
-        from . import pose as pose_mod
-
         depsgraph = context.evaluated_depsgraph_get()
         pose_mod.set_pose_aa(arm, pose_mod.evaluated_pose_aa(arm, depsgraph))
     for digit, (tip_bone, _, _) in DIGITS.items():

@@ -8,6 +8,7 @@ is used. Per-model derived data the rig needs (template joint directions, joint 
 import os
 from pathlib import Path
 
+import bpy
 
 from ..nimble_addon import ModelNotFoundError
 from ..nimble_addon.armature import RigData
@@ -23,8 +24,6 @@ RIG_DATA = ModelCache(RigData)
 def preferences():
     """The add-on's preferences, or None when the add-on is not registered (plain import)."""
     try:
-        import bpy
-
         addon = bpy.context.preferences.addons.get(ADDON_PACKAGE)
     except Exception:  # noqa: BLE001 - no context (e.g. while Blender starts)
         return None
@@ -55,8 +54,6 @@ def resolve_path(path=""):
             )
         path = fallback
     try:
-        import bpy
-
         path = bpy.path.abspath(path)
     except Exception:  # noqa: BLE001
         pass

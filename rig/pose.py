@@ -9,12 +9,14 @@ N_b = C^T O_b.
 
 import numpy as np
 
-from ..nimble_addon.constants import N_BONES
 from ..nimble_addon.armature import bone_quats_to_model, model_to_bone_quats
-from ..nimble_addon.rotations import aa_to_matrix, matrix_to_aa
+from ..nimble_addon.constants import N_BONES
 from ..nimble_addon.pose_controls import apply_controls
+from ..nimble_addon.rotations import aa_to_matrix, matrix_to_aa
 from . import side as side_mod
+from .controls import control_matrix_for
 from .models import get_model
+
 
 def bone_orientations(arm):
     """(20, 3, 3) rest orientations O_b (armature space) of the hand's bones."""
@@ -83,8 +85,6 @@ def theta_pose_aa(arm):
     aa = model.theta_to_pose_aa(np.array(props.theta), np.array(props.root_rotation))[0]
     values = np.array(getattr(props, "pose_controls", ()))
     if values.size and np.any(values != 0):
-        from .controls import control_matrix_for
-
         aa = apply_controls(aa, values, control_matrix_for(arm))
     return aa
 

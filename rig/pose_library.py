@@ -12,6 +12,8 @@ import bpy
 from ..nimble_addon import pose_files
 from ..nimble_addon.pose_files import check_pose_name
 from . import pose as pose_mod
+from .animation import keyframe_pose
+from .export import animation_frames, sample_animation
 from .models import get_model
 from .util import tag_hand
 
@@ -83,8 +85,6 @@ def import_to_library(path, name=None):
 def import_animation(arm, path, frame_offset=0.0):
     """Key the hand from a pose / animation file (one key per pose at its frame); returns the
     number of frames keyed. Nothing changes if the file is invalid."""
-    from .animation import keyframe_pose
-
     data = pose_files.read_pose_file(path)
     aa = data.resolve(get_model(arm.nimble.model_path))
     if len(aa) == 1 and data.theta is None:
@@ -102,8 +102,6 @@ def import_animation(arm, path, frame_offset=0.0):
 
 def export_animation(arm, path, frames=None):
     """Write the hand's evaluated pose on ``frames`` (default: the scene range) to a file."""
-    from .export import animation_frames, sample_animation
-
     frames = animation_frames(arm) if frames is None else np.asarray(frames, dtype=np.float64)
     aas, _ = sample_animation(arm, frames)
     return pose_files.write_pose_file(path, aas, frames, name=arm.name)

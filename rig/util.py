@@ -55,7 +55,7 @@ def _mode_set(mode):
     """``bpy.ops.object.mode_set`` without the Python wrapper's two view-layer updates per
     call (each re-evaluates the whole scene; a β change would pay four of them)."""
     try:
-        from _bpy import ops as _ops
+        from _bpy import ops as _ops  # deferred: Blender's private module; bpy.ops if absent
 
         return _ops.call("object.mode_set", {"mode": mode})
     except (ImportError, AttributeError):

@@ -1,7 +1,9 @@
 """The repository's structure, checked statically: no import circle among the project's modules,
 no function on the Blender side (``rig/``, ``rendering/``) that could live in the numpy core, no
-reference to files outside the repository or to tracker numbers, and a developer guide that names
-every top-level folder and every build command. Each check runs once on a small made-up case it
+function longer than ``MAX_FUNCTION_LINES``, no import inside a function on the Blender side
+without a ``# deferred: <reason>`` comment, no reference to files outside the repository or to
+tracker numbers, and a developer guide that names every top-level folder and every build
+command. Each check runs once on a small made-up case it
 must reject, so a check that can no longer fail is noticed."""
 
 import ast
@@ -294,6 +296,121 @@ def test_blender_side_has_no_bpy_free_function():
     free = bpy_free_functions(sources, blender_attributes())
     assert not free, ("functions on the Blender side that use neither bpy nor mathutils "
                       "(they belong in nimble_addon/):\n" + "\n".join(free))
+
+
+# --------------------------------------------------------------------------- function size
+MAX_FUNCTION_LINES = 100
+#: Functions allowed over the limit (module.qualified name): these two are being split in other
+#: branches; this list is emptied once those land.
+LONG_FUNCTIONS_ALLOWED = {
+    "nimble_addon.build.appearance.builder.build_appearance",
+    "rig.hand._build",
+}
+
+
+def long_functions(sources, limit=MAX_FUNCTION_LINES):
+    """sources: {module name: source text} -> {"module.Class.function": lines} of the functions
+    (methods and nested functions too) longer than ``limit`` lines, from ``def`` to the last
+    line of the body."""
+    out = {}
+
+    def visit(node, prefix):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                name = f"{prefix}.{child.name}"
+                n = child.end_lineno - child.lineno + 1
+                if n > limit:
+                    out[name] = n
+                visit(child, name)
+            elif isinstance(child, ast.ClassDef):
+                visit(child, f"{prefix}.{child.name}")
+            else:
+                visit(child, prefix)
+
+    for module, src in sources.items():
+        visit(ast.parse(src), module)
+    return out
+
+
+def test_function_length_check_can_fail():
+    def body(n, indent):
+        return "".join(f"{indent}x{i} = {i}\n" for i in range(n))
+
+    made_up = {"pkg.a": "def short():\n" + body(99, "    ") + "\n\nclass K:\n"
+                        "    def long(self):\n" + body(99, "        ")
+                        + "        def inner():\n            pass\n"}
+    assert long_functions(made_up) == {"pkg.a.K.long": 102}
+    assert long_functions(made_up, limit=102) == {}
+
+
+def test_no_function_is_longer_than_the_limit():
+    sources = {module_name(f): f.read_text() for f in project_files()}
+    assert len(sources) > 100
+    found = long_functions(sources)
+    stale = LONG_FUNCTIONS_ALLOWED - set(found)
+    found = {k: v for k, v in found.items() if k not in LONG_FUNCTIONS_ALLOWED}
+    assert not found, (f"functions over {MAX_FUNCTION_LINES} lines (split them into named "
+                       "steps):\n" + "\n".join(f"{k}: {v}" for k, v in sorted(found.items())))
+    assert not stale, "allowed long functions that are short now (drop them from the list): " \
+        + ", ".join(sorted(stale))
+
+
+# --------------------------------------------------------------------------- imports in functions
+DEFERRED = re.compile(r"#\s*deferred:\s*\S")
+
+
+def undeclared_function_imports(sources):
+    """sources: {path: text} -> ['path:line: import'] of the imports inside functions that carry
+    no ``# deferred: <reason>`` comment on their first line or the line above."""
+    out = []
+    for path, src in sources.items():
+        lines = src.splitlines()
+        seen = set()
+        for fn in ast.walk(ast.parse(src)):
+            if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(fn):
+                if isinstance(node, (ast.Import, ast.ImportFrom)) and node.lineno not in seen:
+                    seen.add(node.lineno)
+                    here = lines[node.lineno - 1]
+                    above = lines[node.lineno - 2] if node.lineno > 1 else ""
+                    if not (DEFERRED.search(here) or DEFERRED.search(above)):
+                        out.append((path, node.lineno, here.strip()))
+    return [f"{p}:{n}: {text}" for p, n, text in sorted(out)]
+
+
+def test_function_import_check_can_fail():
+    made_up = {"side/a.py": "import bpy\n\ndef f():\n    import os\n    return os\n\n"
+                            "def g():\n    import json  # deferred: only here\n\n"
+                            "def h():\n    # deferred: heavy\n    from . import b\n\n"
+                            "class C:\n    def m(self):\n        def inner():\n"
+                            "            from .c import d  # deferred:\n"}
+    assert undeclared_function_imports(made_up) == ["side/a.py:4: import os",
+                                                    "side/a.py:17: from .c import d  # deferred:"]
+
+
+def test_blender_side_imports_at_module_level():
+    sources = {str(f.relative_to(ROOT)): f.read_text()
+               for d in ("rig", "rendering", "operators", "panels")
+               for f in sorted((ROOT / d).rglob("*.py"))}
+    assert len(sources) > 30
+    found = undeclared_function_imports(sources)
+    assert not found, ("imports inside functions (move them to the top of the module, or say "
+                       "why not with '# deferred: <reason>'):\n" + "\n".join(found))
+
+
+def test_batch_folder_commands_run_without_bpy(tmp_path):
+    """``list`` (like verify, merge and convert) imports neither bpy nor the scene code."""
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); import run_cli; "
+            "ext = run_cli.load_extension(); code = ext.cli_main(['list']); "
+            "print('exit', code, 'bpy' in sys.modules)")
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", code, str(ROOT / "rendering")],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip().splitlines()[-1] == "exit 0 False", res.stdout + res.stderr
 
 
 # --------------------------------------------------------------------------- self-contained

@@ -57,7 +57,7 @@ def _sim_model(model, d):
 
     if (d / "model.npz").exists():
         m = load_packaged(d / "model.npz")
-    else:  # older caches: this model's arrays with the simulated geometry
+    else:  # a cache without model.npz: this model's arrays with the simulated geometry
         import copy
 
         m = copy.copy(model)

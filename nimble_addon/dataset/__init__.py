@@ -11,7 +11,8 @@ Modules, by concern:
   with the job's rules;
 - ``sampling``: per-sample seeds and parameters, sharding;
 - ``annotation``: the per-sample annotation, plain JSON types;
-- ``folder``: atomic writes, sample completeness, temporaries, output-folder checks.
+- ``folder``: atomic writes, sample completeness, temporaries, output-folder checks;
+- ``selection``: the samples a run renders (shard or ``--only``, not yet complete).
 
 The names below are the package's public interface (``from nimble_addon import dataset as
 ds; ds.load_job(...)``).
