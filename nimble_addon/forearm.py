@@ -10,12 +10,18 @@ forearm axis) and a tube continues the skin from the boundary loop that this lea
   far end. Every ring point is a fixed linear combination of the shaped skin and bone vertices
   (the axis and the cross-section frame are fixed from the template), so the forearm follows β
   (girth from the wrist loop, length from the hand's length) and shape keys of it are exact;
-- posed, the forearm is rigid with the root (the carpal bone), like the hand's wrist skin:
-  ring 0 takes the posed skin vertices, the other rings the root's rigid transform.
+- posed, ring 0 is the posed skin loop itself; further up the arm the forearm becomes rigid
+  with the root (the carpal bone). In between, over the first ``SEAM_BLEND_MM`` past the
+  seam, each ring keeps a share ``seam_blend`` (1 at the seam, smoothly down to 0) of its loop
+  vertex's own deformation: its skinning weights (blended with the root's) and its pose
+  correctives (scaled). So a corrective that moves the wrist loop by several millimetres
+  bends the first rings with it instead of shearing the seam. That is linear blend skinning
+  with fixed per-vertex weights and corrective columns (``forearm_weights``,
+  ``forearm_correctives``), so the rig reproduces it with vertex groups and shape keys.
 
-``forward`` is untouched and still returns the NIMBLE hand; the forearm comes from
-``forearm_vertices(layout, out)`` on a forward output (or ``forearm_rest`` for shaped rest
-vertices). Lengths are mm in the model frame.
+``forward`` is untouched and still returns the NIMBLE hand; the forearm comes from a separate
+call, ``forearm_from_forward(model, layout, out, beta)`` on a forward output (or
+``forearm_rest`` for shaped rest vertices). Lengths are mm in the model frame.
 """
 
 from dataclasses import dataclass
@@ -24,7 +30,7 @@ import numpy as np
 
 from . import forward as fw
 from .constants import N_SHAPE_PCA
-from .forward import regress_joints
+from .forward import kinematic_chain, linear_blend_skinning, pose_features, regress_joints
 from .rotations import aa_to_matrix
 
 #: Skin vertices further than this past the wrist joint (along the forearm axis) are hidden.
@@ -34,6 +40,9 @@ RING_STEP_MM = 6.0
 END_RINGS = ((4.0, 0.85), (8.0, 0.6), (11.0, 0.3))  # (mm past the last ring, radius factor)
 #: Over this length (mm) past the seam the material fades the hand's texture into the forearm's.
 FADE_MM = 25.0
+#: Over this length (mm) past the seam the rings give up the wrist loop's own deformation
+#: (skinning weights and pose correctives) for the root's rigid motion.
+SEAM_BLEND_MM = 40.0
 MCP_JOINTS = (6, 11, 16, 21)
 MIDDLE_TIP = 14
 
@@ -63,7 +72,10 @@ class ForearmLayout:
     fade (V,) 1 at the seam -> 0 at FADE_MM; loop_pos (V,) loop position of each vertex;
     t_mm (V,) distance past the seam at the template's size; length_ref_mm: the template's
     hand length (wrist joint -> middle fingertip, along the axis); length_mm: the requested
-    reach past the wrist joint at that size.
+    reach past the wrist joint at that size; seam_blend (V,): the share of its loop vertex's
+    deformation a vertex keeps (1 on ring 0, 0 from ``SEAM_BLEND_MM`` on); loop_weights
+    (n, 25): the loop vertices' skinning weights; loop_correctives (n, 3, 171): their pose
+    corrective columns (mm).
     """
 
     axis: np.ndarray
@@ -79,6 +91,9 @@ class ForearmLayout:
     t_mm: np.ndarray
     length_ref_mm: float
     length_mm: float
+    seam_blend: np.ndarray
+    loop_weights: np.ndarray
+    loop_correctives: np.ndarray
     cut_mm: float = CUT_MM
 
     @property
@@ -155,10 +170,45 @@ def build_layout(model, length_mm=240.0, cut_mm=CUT_MM):
     fade = 1.0 - np.clip(t_all / FADE_MM, 0, 1)
     fade = fade * fade * (3 - 2 * fade)
     loop_pos = np.concatenate([np.tile(np.arange(n), n_r), [0]])
+    blend = 1.0 - np.clip(t_all / SEAM_BLEND_MM, 0, 1)
+    blend = blend * blend * (3 - 2 * blend)
+    skin_idx = np.arange(sl["skin"].start, sl["skin"].stop)[loop]
     return ForearmLayout(axis=axis, e1=e1, e2=e2, loop=loop, hidden=hidden, ring_t=ring_t,
                          ring_scale=scale, faces=np.array(faces, dtype=np.int64), fade=fade,
                          loop_pos=loop_pos, t_mm=t_all, length_ref_mm=length_ref,
-                         length_mm=length_mm, cut_mm=float(cut_mm))
+                         length_mm=length_mm, seam_blend=blend,
+                         loop_weights=np.asarray(model.all_sw[skin_idx], dtype=np.float64),
+                         loop_correctives=np.asarray(model.all_pbs[skin_idx], dtype=np.float64),
+                         cut_mm=float(cut_mm))
+
+
+def forearm_length(value):
+    """The length (mm) a forearm setting builds: 0 (none) or at least ``MIN_FOREARM_MM``
+    (shorter positive values give the shortest forearm). Raises ValueError for a negative or
+    non-finite value."""
+    from .dataset.jobs import MIN_FOREARM_MM
+
+    value = float(value)
+    if not np.isfinite(value) or value < 0:
+        raise ValueError(f"forearm_mm: expected 0 (none) or a length in mm, got {value}")
+    return 0.0 if value == 0 else max(value, MIN_FOREARM_MM)
+
+
+_LAYOUTS = {}
+
+
+def cached_layout(model, length_mm):
+    """(ForearmLayout, corner UVs (F, 3, 2) float32 or None) of ``model`` for a length, cached
+    per model and length (a few entries)."""
+    key = (id(model), round(float(length_mm), 6))
+    hit = _LAYOUTS.get(key)
+    if hit is None or hit[0] is not model:
+        layout = build_layout(model, length_mm)
+        uv = corner_uvs(model, layout).astype(np.float32) if model.skin_uv is not None else None
+        hit = _LAYOUTS[key] = (model, layout, uv)
+        while len(_LAYOUTS) > 8:
+            _LAYOUTS.pop(next(iter(_LAYOUTS)))
+    return hit[1], hit[2]
 
 
 def forearm_supported(model):
@@ -227,25 +277,39 @@ def side_faces(layout, side="right"):
     return rewind_faces(layout.faces) if check_side(side) == "left" else layout.faces
 
 
-def root_transform(out):
-    """(R (B, 3, 3), t (B, 3)) of the root (carpal) bone of a forward output: x_posed = R x + t
-    for a point rigid with it (before the global translation is added back, which ``joints``
-    already includes)."""
-    rot = aa_to_matrix(np.asarray(out.pose_aa)[:, 0])
-    t = out.joints[:, 0] - np.einsum("bij,bj->bi", rot, out.rest_joints[:, 0])
-    return rot, t
+def forearm_weights(layout):
+    """(V, 25) skinning weights of the forearm's vertices: each vertex blends its loop
+    vertex's weights (share ``seam_blend``) with the root's (joint 0); rows sum to 1."""
+    w = layout.seam_blend[:, None] * layout.loop_weights[layout.loop_pos]
+    w[:, 0] += 1.0 - layout.seam_blend
+    return w
+
+
+def forearm_correctives(layout):
+    """(V, 3, 171) pose corrective columns (mm) of the forearm's vertices: the loop vertex's,
+    scaled by ``seam_blend`` (zero from ``SEAM_BLEND_MM`` past the seam on)."""
+    return layout.seam_blend[:, None, None] * layout.loop_correctives[layout.loop_pos]
 
 
 def forearm_vertices(layout, out, rest_skin_v):
-    """Posed forearm vertices (B, V, 3) for a forward output ``out`` and the same call's shaped
-    rest skin vertices (B, N_skin, 3) (``model.shaped_rest`` or ``forward`` at zero pose): ring 0
-    is the posed skin loop itself, the rest is rigid with the root."""
+    """Posed forearm vertices (B, V, 3) for a forward output ``out`` (right hand) and the same
+    call's shaped rest skin vertices (B, N_skin, 3) (``shaped_rest_skin``): ring 0 is the posed
+    skin loop itself (whatever moved it, collision included); the other rings are skinned with
+    ``forearm_weights`` and ``forearm_correctives`` by the same bones as the hand."""
     rest_skin_v = np.asarray(rest_skin_v, dtype=np.float64)
-    if rest_skin_v.shape[0] != out.skin_v.shape[0]:
-        rest_skin_v = np.broadcast_to(rest_skin_v, (out.skin_v.shape[0],) + rest_skin_v.shape[1:])
-    rest = forearm_rest(layout, rest_skin_v, out.rest_joints)
-    rot, t = root_transform(out)
-    posed = np.einsum("bij,bvj->bvi", rot, rest) + t[:, None]
+    b = out.skin_v.shape[0]
+    if rest_skin_v.shape[0] != b:
+        rest_skin_v = np.broadcast_to(rest_skin_v, (b,) + rest_skin_v.shape[1:])
+    rest_joints = np.broadcast_to(np.asarray(out.rest_joints, dtype=np.float64),
+                                  (b,) + out.rest_joints.shape[1:])
+    rest = forearm_rest(layout, rest_skin_v, rest_joints)
+    rot = aa_to_matrix(np.asarray(out.pose_aa, dtype=np.float64).reshape(-1, 3)).reshape(
+        b, -1, 3, 3)
+    world, skin_tf = kinematic_chain(rot, rest_joints)
+    corr = np.einsum("vck,bk->bvc", forearm_correctives(layout), pose_features(rot))
+    posed = linear_blend_skinning(forearm_weights(layout), skin_tf, rest + corr)
+    # a translation of the forward call moved the joints (and the skin) after skinning
+    posed += (np.asarray(out.joints[:, 0], dtype=np.float64) - world[:, 0, :3, 3])[:, None]
     n = len(layout.loop)
     posed[:, :n] = out.skin_v[:, layout.loop]
     return posed

@@ -54,6 +54,11 @@ class NIMBLE_OT_add_hand(bpy.types.Operator):
         items=(("RIGHT", "Right", "A right hand"), ("LEFT", "Left", "A left hand")),
         default="RIGHT",
     )
+    forearm_mm: FloatProperty(
+        name="Forearm (mm)", description="Forearm grown from the wrist: its reach past the "
+        "wrist joint (0 = none)", default=240.0, min=0.0, max=1000.0, soft_max=400.0,
+        precision=0, step=100,
+    )
 
     def invoke(self, context, event):
         # From the UI an empty path means the preferences' default model (if one is set);
@@ -71,7 +76,7 @@ class NIMBLE_OT_add_hand(bpy.types.Operator):
         try:
             with Progress(context, "NIMBLE add hand") as progress:
                 arm = add_hand(context, self.model_path, tuple(self.tissues), self.name,
-                               side=self.side, progress=progress)
+                               side=self.side, progress=progress, forearm_mm=self.forearm_mm)
         except Exception as exc:  # noqa: BLE001 - report any failure, leave the scene alone
             self.report({"ERROR"}, f"Could not add the NIMBLE hand: {exc}")
             return {"CANCELLED"}

@@ -31,6 +31,9 @@ class NIMBLE_OT_export(_HandOperator, bpy.types.Operator):
     correctives: EnumProperty(name="Correctives", items=_CORRECTIVE_ITEMS, default="KEYS")
     include_muscles: BoolProperty(name="Muscles", default=False)
     include_bones: BoolProperty(name="Bones", default=False)
+    include_forearm: BoolProperty(name="Forearm", description="The hand's forearm (if it has "
+                                  "one), its own mesh; the skin's stump is left out",
+                                  default=True)
     frame_start: IntProperty(name="Start", description="First frame (-1: the scene's)",
                              default=-1)
     frame_end: IntProperty(name="End", description="Last frame (-1: the scene's)", default=-1)
@@ -51,6 +54,10 @@ class NIMBLE_OT_export(_HandOperator, bpy.types.Operator):
         arm = _active_hand(context)
         tissues = ["skin"] + (["muscle"] if self.include_muscles else []) \
             + (["bone"] if self.include_bones else [])
+        from ..rig.forearm import forearm_of
+
+        if self.include_forearm and forearm_of(arm) is not None:
+            tissues.append("forearm")
         scene = context.scene
         start = scene.frame_start if self.frame_start < 0 else self.frame_start
         end = scene.frame_end if self.frame_end < 0 else self.frame_end

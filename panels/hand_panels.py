@@ -102,6 +102,7 @@ class VIEW3D_PT_nimble_model(_NimblePanel, bpy.types.Panel):
         sub.enabled = props.use_collision
         sub.prop(props, "collision_in_viewport", text="In Viewport")
         box.prop(props, "use_wrinkles")
+        box.prop(props, "forearm_mm")
 
 
 class VIEW3D_PT_nimble_pose(_HandPanel, bpy.types.Panel):

@@ -3,10 +3,11 @@ the .blend). The update callbacks call ``rig.params`` (pose, shape, measurements
 collision) and ``rendering`` (the skin material for α, the cloth for wrinkles)."""
 
 import bpy
-from bpy.props import BoolProperty, FloatVectorProperty, StringProperty
+from bpy.props import BoolProperty, FloatProperty, FloatVectorProperty, StringProperty
 
 from ..nimble_addon.constants import N_APPEARANCE_PCA, N_POSE_PCA, N_SHAPE_PCA
 from ..nimble_addon.pose_controls import N_CONTROLS, VALUE_MAX, VALUE_MIN
+from ..rendering import forearm as forearm_looks
 from ..rendering import material as skin_material
 from ..rendering import wrinkles
 from ..rig import params
@@ -27,6 +28,7 @@ def _alpha(self, context):
         return
     try:
         skin_material.on_alpha_changed(arm)
+        forearm_looks.update_rig_forearm_colour(arm)
     except Exception as exc:  # noqa: BLE001 - an update callback must not raise
         print(f"NIMBLE: {arm.name}: could not update the skin material: {exc}")
     from ..rig.appearance_controls import sync_from_alpha
@@ -50,6 +52,12 @@ def _wrinkles(self, context):
     except Exception as exc:  # noqa: BLE001 - an update callback must not raise
         print(f"NIMBLE: {arm.name}: could not toggle wrinkles: {exc}")
     tag_hand(arm)
+
+
+def _forearm(self, context):
+    from ..rig import forearm
+
+    forearm.on_forearm_changed(self.id_data)
 
 
 def _semantic(self, context):
@@ -146,6 +154,13 @@ class NimbleHandProperties(bpy.types.PropertyGroup):
         name="In Viewport",
         description="Also apply skin collision in the viewport (slower interaction)",
         default=False, update=_collision,
+    )
+    forearm_mm: FloatProperty(
+        name="Forearm (mm)",
+        description="Forearm grown from the wrist: its reach past the wrist joint (0 = none, "
+        "else at least 20 mm); skin only, rigid with the carpal bone past the wrist",
+        default=0.0, min=0.0, max=1000.0, soft_max=400.0, step=100, precision=0,
+        update=_forearm,
     )
     use_wrinkles: BoolProperty(
         name="Wrinkles",

@@ -96,15 +96,17 @@ class NimbleRenderSettings(bpy.types.PropertyGroup):
 
     @classmethod
     def register(cls):
-        from ..rendering import material
+        from ..rendering import forearm, material
 
         bpy.types.Scene.nimble_render = PointerProperty(type=cls)
         material.register_handlers()
+        forearm.register_hooks()
 
     @classmethod
     def unregister(cls):
-        from ..rendering import material
+        from ..rendering import forearm, material
 
+        forearm.unregister_hooks()
         material.unregister_handlers()
         del bpy.types.Scene.nimble_render
 

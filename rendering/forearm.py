@@ -1,6 +1,8 @@
-"""The forearm in Blender (mesh builder): its own object grown from the hand's wrist loop
-(``nimble_addon.forearm``), the hand's stump hidden by a Mask modifier, and a material that
-continues the hand's skin.
+"""The forearm's looks in Blender, and the mesh builder's forearm: its own object grown from
+the hand's wrist loop (``nimble_addon.forearm``), the hand's stump hidden by a Mask modifier,
+and a material that continues the hand's skin. (A rig hand's forearm is built by
+``rig/forearm.py``; ``texture_rig_forearm``, registered in its material hooks, gives it the
+same material, and ``RigForearm`` lets the render scene treat both alike.)
 
 - Object "<hand> forearm", ``obj["nimble_tissue"] = "forearm"``, object pass index
   ``FOREARM_OBJECT_INDEX``, material pass index ``FOREARM_PASS_INDEX`` (so the skin's
@@ -20,12 +22,14 @@ import numpy as np
 
 from ..nimble_addon import forearm as core
 from ..nimble_addon.colour import srgb_to_linear
+from ..rig import forearm as rig_forearm
+from ..rig.models import get_model
 
-FOREARM_OBJECT_INDEX = 4
+FOREARM_OBJECT_INDEX = rig_forearm.OBJECT_PASS_INDEX
 FOREARM_PASS_INDEX = 210
 STUMP_GROUP = "NIMBLE stump"
-FADE_ATTR = "nimble_forearm_fade"
-COLOUR_ATTR = "nimble_forearm_colour"
+FADE_ATTR = rig_forearm.FADE_ATTR
+COLOUR_ATTR = rig_forearm.COLOUR_ATTR
 #: Specular level and roughness of the forearm's own skin (a dry, slightly sheeny dorsum).
 FOREARM_SPEC = 0.28
 FOREARM_ROUGHNESS = 0.5
@@ -185,13 +189,7 @@ class ForearmObject:
 
     def set_alpha(self, alpha):
         """The forearm's own colour for appearance α (10,): the wrist's low-frequency colour."""
-        if not self.model.has_textures or self.model.skin_uv is None:
-            return
-        c = core.loop_colour(self.model.textures_space["diffuse"], self.layout, self.model, alpha)
-        lin = srgb_to_linear(c)[self.layout.loop_pos]
-        rgba = np.concatenate([lin, np.ones((len(lin), 1))], 1).astype(np.float32)
-        self.obj.data.attributes[COLOUR_ATTR].data.foreach_set("color", rgba.ravel())
-        self.obj.data.update()
+        set_forearm_colour(self.obj.data, self.model, self.layout, alpha)
 
     def set_visible(self, visible):
         self.obj.hide_render = self.obj.hide_viewport = not visible
@@ -204,3 +202,85 @@ class ForearmObject:
             bpy.data.meshes.remove(me)
         if self.material is not None and self.material.users == 0:
             bpy.data.materials.remove(self.material)
+
+
+def set_forearm_colour(me, model, layout, alpha):
+    """Write the forearm's own colour for appearance α (10,) (the wrist's low-frequency colour,
+    linear RGB) into mesh ``me``'s ``COLOUR_ATTR``; nothing for a model without textures."""
+    if not model.has_textures or model.skin_uv is None:
+        return
+    c = core.loop_colour(model.textures_space["diffuse"], layout, model, alpha)
+    lin = srgb_to_linear(c)[layout.loop_pos]
+    rgba = np.concatenate([lin, np.ones((len(lin), 1))], 1).astype(np.float32)
+    me.attributes[COLOUR_ATTR].data.foreach_set("color", rgba.ravel())
+    me.update()
+
+
+# --------------------------------------------------------------------------- rig hands
+def _rig_layout(arm, obj, model):
+    return core.cached_layout(model, float(obj.get("nimble_forearm_mm",
+                                                       arm.nimble.forearm_mm)))[0]
+
+
+def texture_rig_forearm(obj, skin_obj, model, arm):
+    """``rig.forearm``'s material hook: the skin-continuing material (a copy of the hand's PCA
+    skin, sharing its images) and the wrist colour for the hand's α."""
+    from .material import find_skin_material
+
+    skin_mat = find_skin_material(skin_obj)
+    if skin_mat is None:
+        return
+    obj.data.materials.clear()
+    obj.data.materials.append(forearm_material(skin_mat, f"{arm.name} forearm skin"))
+    set_forearm_colour(obj.data, model, _rig_layout(arm, obj, model),
+                       np.asarray(arm.nimble.alpha, dtype=np.float64))
+
+
+def update_rig_forearm_colour(arm):
+    """After an α change of a rig hand: its forearm's wrist colour follows."""
+    obj = rig_forearm.forearm_of(arm)
+    if obj is None:
+        return
+    model = get_model(arm.nimble.model_path)
+    set_forearm_colour(obj.data, model, _rig_layout(arm, obj, model),
+                       np.asarray(arm.nimble.alpha, dtype=np.float64))
+
+
+class RigForearm:
+    """A rig hand's forearm seen by the render scene (the interface of ``ForearmObject``): the
+    rig's drivers and bones move it, so only colour, visibility and removal are done here."""
+
+    def __init__(self, arm, model):
+        self.arm, self.model = arm, model
+        self.obj = rig_forearm.forearm_of(arm)
+        self.layout = _rig_layout(arm, self.obj, model)
+        skin = rig_forearm.skin_of(arm)
+        self.mask = None if skin is None else skin.modifiers.get(rig_forearm.STUMP_MODIFIER)
+
+    def set_alpha(self, alpha):
+        set_forearm_colour(self.obj.data, self.model, self.layout, alpha)
+
+    def set_visible(self, visible):
+        self.obj.hide_render = self.obj.hide_viewport = not visible
+        if self.mask is not None:
+            self.mask.show_render = self.mask.show_viewport = bool(visible)
+
+    def update(self, out, beta):
+        """Nothing to do: the rig's shape keys and bones pose the forearm."""
+
+    def set_location(self, offset):
+        """Nothing to do: the forearm is a child of the armature."""
+
+    def remove(self):
+        rig_forearm.remove_forearm(self.arm)
+
+
+def register_hooks():
+    if texture_rig_forearm not in rig_forearm.FOREARM_MATERIAL_HOOKS:
+        rig_forearm.FOREARM_MATERIAL_HOOKS.append(texture_rig_forearm)
+
+
+def unregister_hooks():
+    rig_forearm.FOREARM_MATERIAL_HOOKS[:] = [
+        h for h in rig_forearm.FOREARM_MATERIAL_HOOKS
+        if getattr(h, "__name__", "") != texture_rig_forearm.__name__]

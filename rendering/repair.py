@@ -11,12 +11,13 @@ limits while an add-on registers) and after each file load.
 
 import bpy
 
+from ..rig.forearm import forearm_of
 from ..rig.util import hand_meshes, is_hand, tag_hand
 from . import material
 
 
 def _shape_key_drivers(arm):
-    for obj in hand_meshes(arm).values():
+    for obj in [*hand_meshes(arm).values(), *([forearm_of(arm)] if forearm_of(arm) else [])]:
         key = getattr(obj.data, "shape_keys", None)
         ad = key.animation_data if key is not None else None
         if ad is not None:

@@ -73,6 +73,7 @@ class HandScene:
 
         self.side = check_side(side)  # right or left (the mirror image; see set_side)
         self.name = name
+        self.forearm_mm = float(forearm_mm or 0.0)
         self.offset = np.zeros(3)  # world metres (set_offset)
         from ..nimble_addon.mano import has_mano
 
@@ -88,7 +89,12 @@ class HandScene:
         self.skin_material = rmat.setup_hand_materials(self.meshes, self.model,
                                                        alpha=self.alpha, name=name, pack=False)
         self.forearm = None
-        if forearm_mm and builder == "mesh" and "skin" in self.meshes:
+        if builder == "rig" and getattr(self, "_rig_forearm", None) is not None:
+            from .forearm import RigForearm
+
+            self.forearm = RigForearm(self.armature, self.model)
+            self.forearm.set_alpha(self.alpha)
+        elif forearm_mm and builder == "mesh" and "skin" in self.meshes:
             from ..nimble_addon.forearm import forearm_supported
             from .forearm import ForearmObject
 
@@ -106,9 +112,12 @@ class HandScene:
     def _build_rig(self, name):
         ctx = bpy.context
         self.armature = add_hand(ctx, model_path=self.model_path, tissues=self.tissues,
-                                 name=name, side=self.side)
+                                 name=name, side=self.side, forearm_mm=self.forearm_mm)
         self.armature.location = tuple(self.offset)
         self.meshes = hand_meshes(self.armature)
+        from ..rig.forearm import forearm_of
+
+        self._rig_forearm = forearm_of(self.armature)
 
     def _build_meshes(self, name):
         from ..nimble_addon.handedness import faces as side_faces
@@ -229,6 +238,10 @@ class HandScene:
         self.skin_material = rmat.setup_hand_materials(self.meshes, self.model,
                                                        alpha=self.alpha, name=self.name,
                                                        pack=False)
+        if self._rig_forearm is not None:
+            from .forearm import RigForearm
+
+            self.forearm = RigForearm(self.armature, self.model)
         self.set_params(theta=None if self.pose_aa is not None else self.theta,
                         pose_aa=self.pose_aa, beta=self.beta, alpha=self.alpha,
                         root_rotation=self.root_rotation)

@@ -32,6 +32,7 @@ from ..nimble_addon.armature import (
 from ..nimble_addon.constants import N_BONES
 from ..nimble_addon.rotations import aa_to_matrix, quat_continuity
 from . import pose as pose_mod
+from .forearm import STUMP_ATTRIBUTE, forearm_of
 from .util import hand_meshes
 
 FORMATS = ("GLTF", "FBX")
@@ -107,6 +108,8 @@ def build_export_copy(arm, tissues=("skin",), frames=(1,), correctives="KEYS", p
     if correctives not in CORRECTIVE_MODES:
         raise ValueError(f"correctives: expected one of {CORRECTIVE_MODES}, got {correctives!r}")
     meshes = hand_meshes(arm)
+    if forearm_of(arm) is not None:
+        meshes["forearm"] = forearm_of(arm)
     missing = [t for t in tissues if t not in meshes]
     if missing:
         raise ValueError(f"tissues: {arm.name!r} has no {', '.join(missing)}")
@@ -134,15 +137,47 @@ def build_export_copy(arm, tissues=("skin",), frames=(1,), correctives="KEYS", p
         copies = {}
         feats = np.array([corrective_features(a) for a in aas])  # (F, 171)
         for tissue in tissues:
+            # with the forearm, the skin's stump (its faces hidden in the rig) is left out
+            drop = _stump_vertices(meshes[tissue]) if tissue == "skin" and \
+                "forearm" in tissues else None
             copies[tissue] = _mesh_copy(arm, meshes[tissue], arm_copy, collection, frames,
-                                        feats, correctives)
+                                        feats, correctives, drop)
     except BaseException:
         remove_export_copy(collection)
         raise
     return collection, arm_copy, copies
 
 
-def _mesh_copy(arm, obj, arm_copy, collection, frames, feats, correctives):
+def _stump_vertices(skin):
+    """(n,) bool: the skin vertices only the stump's faces use (None without a stump)."""
+    attr = skin.data.attributes.get(STUMP_ATTRIBUTE)
+    if attr is None:
+        return None
+    me = skin.data
+    stump = np.empty(len(me.polygons), dtype=bool)
+    attr.data.foreach_get("value", stump)
+    faces = np.empty(3 * len(me.polygons), dtype=np.int32)
+    me.polygons.foreach_get("vertices", faces)
+    faces = faces.reshape(-1, 3)
+    used = np.zeros(len(me.vertices), dtype=bool)
+    used[faces[~stump].ravel()] = True
+    drop = np.zeros(len(me.vertices), dtype=bool)
+    drop[faces[stump].ravel()] = True
+    return drop & ~used
+
+
+def _delete_vertices(me, drop):
+    import bmesh
+
+    bm = bmesh.new()
+    bm.from_mesh(me)
+    bm.verts.ensure_lookup_table()
+    bmesh.ops.delete(bm, geom=[bm.verts[i] for i in np.flatnonzero(drop)], context="VERTS")
+    bm.to_mesh(me)
+    bm.free()
+
+
+def _mesh_copy(arm, obj, arm_copy, collection, frames, feats, correctives, drop=None):
     basis, offsets = _key_offsets(obj)
     co = basis.copy()
     beta_keys = {}
@@ -164,6 +199,9 @@ def _mesh_copy(arm, obj, arm_copy, collection, frames, feats, correctives):
         copy.modifiers.remove(m)
     me.vertices.foreach_set("co", co.astype(np.float32).ravel())
     me.update()
+    if drop is not None and drop.any():
+        _delete_vertices(me, drop)
+        co, offsets = co[~drop], {k: v[~drop] for k, v in offsets.items()}
     copy.parent = arm_copy
     copy.matrix_parent_inverse = obj.matrix_parent_inverse.copy()
     mod = copy.modifiers.new("Armature", "ARMATURE")
@@ -235,7 +273,9 @@ def animation_frames(arm, scene=None):
 def export_hand(arm, filepath, fmt="GLTF", tissues=("skin",), frames=None, correctives="KEYS",
                 progress=None):
     """Write ``arm`` (β baked, animation on ``frames``, default the scene range) to
-    ``filepath`` as glTF (.glb / .gltf) or FBX. ``progress(done, total, what)`` is called
+    ``filepath`` as glTF (.glb / .gltf) or FBX. tissues: of "skin", "muscle", "bone" and
+    "forearm" (its own mesh, skinned to the same armature; the skin then leaves its stump
+    out). ``progress(done, total, what)`` is called
     while sampling and exporting. Returns {"seconds", "frames", "path"}."""
     fmt = str(fmt).upper()
     if fmt not in FORMATS:

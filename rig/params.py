@@ -40,8 +40,12 @@ def on_shape_changed(arm):
 
 
 def on_correctives_changed(arm):
+    from .forearm import forearm_of
+
     mute = not arm.nimble.use_correctives
-    for obj in hand_meshes(arm).values():
+    for obj in [*hand_meshes(arm).values(), forearm_of(arm)]:
+        if obj is None:
+            continue
         key = obj.data.shape_keys
         if key is None:
             continue

@@ -25,8 +25,11 @@ def active_hand(context):
 
 
 def hand_meshes(arm):
-    """{tissue: mesh object} for a hand armature (its children with a ``nimble_tissue``)."""
-    return {c["nimble_tissue"]: c for c in arm.children if "nimble_tissue" in c}
+    """{tissue: mesh object} of a hand armature's model tissues (its children with a
+    ``nimble_tissue`` of bone, muscle or skin; the forearm, skin grown past the model's
+    wrist, is ``rig.forearm.forearm_of``)."""
+    return {c["nimble_tissue"]: c for c in arm.children
+            if c.get("nimble_tissue") in ("bone", "muscle", "skin")}
 
 
 def find_hands(scene):

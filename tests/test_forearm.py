@@ -131,3 +131,50 @@ def test_left_hand_forearm_is_the_mirror_image(model, layout):
     left = fa.forearm_from_forward(model, layout, forward_side(model, "left", **kw), kw["beta"])
     np.testing.assert_allclose(left, mirror_points(right), atol=1e-9)
     np.testing.assert_array_equal(fa.side_faces(layout, "left")[:, [0, 2, 1]], layout.faces)
+
+
+def _deviation_from_rigid(model, layout, out):
+    """(R + 1, n, 3) each ring's offset from the root's rigid motion of its rest points (the
+    end's pole left out)."""
+    n = len(layout.loop)
+    v = fa.forearm_from_forward(model, layout, out)[0]
+    rest = fa.forearm_rest(layout, fa.shaped_rest_skin(model), out.rest_joints)[0]
+    r = aa_to_matrix(np.asarray(out.pose_aa, dtype=np.float64)[:, 0])[0]
+    t = out.joints[0, 0] - r @ out.rest_joints[0, 0]
+    return (v - (rest @ r.T + t))[:-1].reshape(-1, n, 3)
+
+
+def test_wrist_loop_deformation_fades_out_over_the_first_rings(model, layout):
+    """Ring 0 moves with the hand's wrist skin (pose correctives, skinning); the next rings
+    take a smoothly decreasing share of that, and from SEAM_BLEND_MM on the forearm is rigid
+    with the root: no step between ring 0 and ring 1."""
+    rng = np.random.default_rng(4)
+    n = len(layout.loop)
+    ring_blend = layout.seam_blend[::n][: len(layout.ring_t) + 1]
+    for _ in range(3):
+        out = model.forward(theta=rng.normal(size=30) * 1.5, root_rotation=rng.normal(size=3),
+                            dtype=np.float64)
+        dev = _deviation_from_rigid(model, layout, out)
+        size = np.linalg.norm(dev[0], axis=1).max()
+        assert size > 0.1  # the correctives do move the wrist loop
+        rigid = layout.ring_t >= fa.SEAM_BLEND_MM
+        assert np.abs(dev[1:][rigid]).max() < 1e-6
+        # ring r keeps about its share of the loop's offset (the weights blend too)
+        for r in (1, 2, 3):
+            share = np.linalg.norm(dev[r] - ring_blend[r] * dev[0], axis=1).max()
+            assert share < 0.02 * size + 1e-3
+        step = np.linalg.norm(dev[1] - dev[0], axis=1).max()
+        assert step < 0.15 * size
+
+
+def test_skinning_weights_and_correctives_blend_from_the_loop(model, layout):
+    w = fa.forearm_weights(layout)
+    n = len(layout.loop)
+    np.testing.assert_allclose(w.sum(1), 1.0, atol=1e-9)
+    skin = model.tissue_slices["skin"]
+    np.testing.assert_allclose(w[:n], np.asarray(model.all_sw[skin])[layout.loop])
+    far = layout.seam_blend == 0
+    assert far.any() and np.all(w[far, 0] == 1.0)
+    c = fa.forearm_correctives(layout)
+    np.testing.assert_allclose(c[:n], np.asarray(model.all_pbs[skin])[layout.loop])
+    assert np.all(c[far] == 0)

@@ -86,7 +86,7 @@ def build_parser():
                    help="cloth wrinkles on the skin, simulated before rendering (rig builder)")
     r.add_argument("--blend", help="also save the scene as this .blend")
     r.add_argument("--forearm-mm", help="grow a forearm this long (mm, at least 20) from the "
-                                        "wrist; needs --builder mesh")
+                                        "wrist")
 
     b = sub.add_parser("batch", help="render a dataset job (JSON or TOML)")
     common(b, "dataset")

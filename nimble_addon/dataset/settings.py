@@ -105,7 +105,7 @@ class RenderFlags:
                      doc="also save the scene as this .blend")
     device: str = key("auto", _job("device"), doc="Cycles device")
     forearm_mm: float = key(0.0, _job("forearm_mm"),
-                            doc="forearm grown from the wrist (mm; mesh builder), 0 = none")
+                            doc="forearm grown from the wrist (mm), 0 = none")
 
     def check(self):
         if Path(self.out).suffix.lower() != ".png":
@@ -117,9 +117,6 @@ class RenderFlags:
         if self.wrinkles and self.builder == "mesh":
             raise R.RuleError("--wrinkles needs the rig builder (the cloth runs on the rigged "
                               "skin); drop --builder mesh")
-        if self.forearm_mm and self.builder != "mesh":
-            raise R.RuleError("--forearm-mm needs --builder mesh (rig-built hands have no "
-                              "forearm)")
         if 0 < self.forearm_mm < MIN_FOREARM_MM:
             raise R.RuleError(f"--forearm-mm: expected 0 (none) or at least {MIN_FOREARM_MM}, "
                               f"got {self.forearm_mm}")

@@ -1,0 +1,270 @@
+"""The forearm of a rig hand (``armature.nimble.forearm_mm``, 0 = none): its own mesh object
+"<hand> forearm", a child of the armature, grown from the skin's wrist loop by
+``nimble_addon.forearm`` (see docs/RIG.md).
+
+- Vertices at the mean shape, 20 β shape keys driven like the skin's (``nimble.beta[i]``):
+  every forearm point is a fixed linear combination of the shaped skin and bone vertices, so
+  the keys are exact. Pose corrective keys (``pose_<bone>_<a><c>``, the skin's drivers) hold
+  the wrist loop's columns scaled by ``seam_blend``; the vertex groups blend the loop's
+  skinning weights into the carpal's the same way. An Armature modifier does the rest, so
+  the evaluated forearm equals ``forearm_from_forward``: ring 0 is the posed skin loop.
+- The skin's stump (the vertices past the cut) loses its faces in the render and the
+  viewport: a face attribute ``STUMP_ATTRIBUTE`` and a Geometry Nodes modifier
+  ``STUMP_MODIFIER`` at the end of the skin's stack that deletes those faces and their edges
+  but keeps every vertex, so the skin's vertex indices (shape keys, cloth, measurements) do
+  not change.
+- ``obj["nimble_tissue"] = "forearm"``, object pass index ``OBJECT_PASS_INDEX``; its material
+  comes from ``FOREARM_MATERIAL_HOOKS`` (``rendering.forearm`` registers the skin-continuing
+  material there; the rig never imports rendering), else the skin's plain material.
+"""
+
+import numpy as np
+
+import bpy
+
+from ..nimble_addon import forearm as core
+from ..nimble_addon.armature import (
+    beta_key_name,
+    corrective_columns,
+    corrective_name,
+    feature_coefficients,
+    feature_expression,
+    merged_weights,
+)
+from ..nimble_addon.constants import N_SHAPE_PCA, model_to_blender
+from . import pose as pose_mod
+from . import shape as shape_mod
+from . import side as side_mod
+from .mesh_data import make_mesh, vertex_groups
+from .models import get_model
+from .nodes import geometry_group, new_node
+
+TISSUE = "forearm"
+OBJECT_PASS_INDEX = 4
+ARMATURE_MODIFIER = "NIMBLE Armature"
+STUMP_ATTRIBUTE = "nimble_stump"
+STUMP_MODIFIER = "NIMBLE Stump"
+STUMP_GROUP_NAME = "NIMBLE Hide Stump"
+FADE_ATTR = "nimble_forearm_fade"
+COLOUR_ATTR = "nimble_forearm_colour"
+#: Called as hook(forearm_object, skin_object, model, armature) once the forearm exists.
+FOREARM_MATERIAL_HOOKS = []
+
+
+def forearm_of(arm):
+    """The hand's forearm object, or None."""
+    return next((c for c in arm.children if c.get("nimble_tissue") == TISSUE), None)
+
+
+def skin_of(arm):
+    return next((c for c in arm.children if c.get("nimble_tissue") == "skin"), None)
+
+
+# --------------------------------------------------------------------------- the stump
+def stump_node_group():
+    """The shared group that deletes the faces (and edges) marked ``STUMP_ATTRIBUTE``."""
+    ng = bpy.data.node_groups.get(STUMP_GROUP_NAME)
+    if ng is not None:
+        return ng
+    ng, gin, gout = geometry_group(STUMP_GROUP_NAME)
+    links = ng.links
+    attr = new_node(ng, "GeometryNodeInputNamedAttribute", "stump faces", (-300, -150),
+                    data_type="BOOLEAN")
+    attr.inputs["Name"].default_value = STUMP_ATTRIBUTE
+    delete = new_node(ng, "GeometryNodeDeleteGeometry", "delete stump", (0, 0), domain="FACE",
+                      mode="EDGE_FACE")
+    links.new(gin.outputs["Geometry"], delete.inputs["Geometry"])
+    links.new(attr.outputs["Attribute"], delete.inputs["Selection"])
+    links.new(delete.outputs["Geometry"], gout.inputs["Geometry"])
+    return ng
+
+
+def keep_stump_last(skin):
+    """Move the stump modifier to the end of the skin's stack (after cloth and the rest)."""
+    mod = skin.modifiers.get(STUMP_MODIFIER)
+    if mod is None:
+        return
+    index = list(skin.modifiers).index(mod)
+    if index != len(skin.modifiers) - 1:
+        skin.modifiers.move(index, len(skin.modifiers) - 1)
+
+
+def _hide_stump(skin, layout, created=None):
+    me = skin.data
+    faces = np.empty(3 * len(me.polygons), dtype=np.int32)
+    me.polygons.foreach_get("vertices", faces)
+    stump = layout.hidden[faces.reshape(-1, 3)].any(axis=1)
+    attr = me.attributes.get(STUMP_ATTRIBUTE) or me.attributes.new(STUMP_ATTRIBUTE, "BOOLEAN",
+                                                                     "FACE")
+    attr.data.foreach_set("value", stump.tolist())
+    had_group = bpy.data.node_groups.get(STUMP_GROUP_NAME) is not None
+    mod = skin.modifiers.get(STUMP_MODIFIER) or skin.modifiers.new(STUMP_MODIFIER, "NODES")
+    mod.node_group = stump_node_group()
+    if created is not None and not had_group:
+        created.add(mod.node_group)
+    keep_stump_last(skin)
+
+
+def _show_stump(skin):
+    mod = skin.modifiers.get(STUMP_MODIFIER)
+    if mod is not None:
+        skin.modifiers.remove(mod)
+    attr = skin.data.attributes.get(STUMP_ATTRIBUTE)
+    if attr is not None:
+        skin.data.attributes.remove(attr)
+
+
+# --------------------------------------------------------------------------- building
+def _shaped_rest(model, layout, axes):
+    """Blender-space forearm at β = 0 (V, 3) and its β key offsets (20, V, 3)."""
+    from ..nimble_addon.forward import regress_joints
+
+    sl = model.tissue_slices
+    basis = np.asarray(model.shape_basis[:N_SHAPE_PCA], dtype=np.float64)
+    std = np.asarray(model.shape_pm_std[:N_SHAPE_PCA], dtype=np.float64)
+    mean = np.asarray(model.shape_pm_mean[:N_SHAPE_PCA], dtype=np.float64)
+    v0 = np.asarray(model.vert, dtype=np.float64) + (mean @ basis).reshape(-1, 3)
+    dv = (basis * std[:, None]).reshape(N_SHAPE_PCA, -1, 3)  # per unit normalized β
+    nb = int(model.bone_v_sep)
+    jreg = np.asarray(model.jreg_bone, dtype=np.float64)
+    skin = np.concatenate([v0[None, sl["skin"]], dv[:, sl["skin"]]])
+    joints = regress_joints(jreg, np.concatenate([v0[None, :nb], dv[:, :nb]]))
+    rest = core.forearm_rest(layout, skin, joints)  # linear: row i > 0 is key i's offset
+    return model_to_blender(rest[0], axes=axes), model_to_blender(rest[1:], translate=False,
+                                                                  axes=axes)
+
+
+def _corrective_keys(obj, arm, layout, co, axes, names, created_basis):
+    """Pose corrective keys: the loop's columns scaled by ``seam_blend``, with the drivers the
+    skin's keys have."""
+    cols = core.forearm_correctives(layout)
+    keep = corrective_columns(cols)
+    obj["nimble_correctives_skipped"] = int(cols.shape[-1] - len(keep))
+    if not len(keep):
+        return
+    coef = feature_coefficients(pose_mod.bone_orientations(arm), axes)
+    disp = model_to_blender(np.ascontiguousarray(np.moveaxis(cols[:, :, keep], 2, 0)),
+                            translate=False, axes=axes)
+    key = obj.data.shape_keys
+    for k, d in zip(keep, disp):
+        kb = obj.shape_key_add(name=corrective_name(k), from_mix=False)
+        kb.slider_min, kb.slider_max = -shape_mod.SLIDER_LIMIT, shape_mod.SLIDER_LIMIT
+        kb.points.foreach_set("co", (co + d).astype(np.float32).ravel())
+        kb.relative_key = created_basis
+        pose_mod.add_corrective_driver(kb, arm, names[k // 9 + 1],
+                                       feature_expression(coef[k // 9, k % 9]),
+                                       index=len(key.key_blocks) - 1)
+    mute = not arm.nimble.use_correctives
+    for kb in key.key_blocks:
+        if kb.name.startswith("pose_"):
+            kb.mute = mute
+
+
+def _mesh(arm, model, layout, uv, co, side):
+    me = make_mesh(f"{arm.name} forearm", co, core.side_faces(layout, side))
+    if uv is not None:
+        layer = me.uv_layers.new(name="UVMap")
+        layer.data.foreach_set("uv", (uv[:, [0, 2, 1]] if side == "left" else uv).ravel())
+    fade = me.attributes.new(FADE_ATTR, "FLOAT", "POINT")
+    fade.data.foreach_set("value", layout.fade.astype(np.float32))
+    colour = me.attributes.new(COLOUR_ATTR, "FLOAT_COLOR", "POINT")
+    from .plain_materials import SKIN_COLOR
+
+    colour.data.foreach_set("color", np.tile(np.float32(SKIN_COLOR), layout.n_vertices))
+    return me
+
+
+def build_forearm(arm, length_mm, model=None, created=None):
+    """Grow the forearm (``length_mm`` past the wrist joint) on a hand that has none; returns
+    the object, or None when the model's skin has no wrist loop (a message says so)."""
+    model = model or get_model(arm.nimble.model_path)
+    skin = skin_of(arm)
+    if skin is None:
+        raise ValueError(f"{arm.name!r} has no skin: the forearm grows from it")
+    if not core.forearm_supported(model):
+        print(f"NIMBLE: {arm.name}: this model's skin has no wrist loop to grow a forearm from")
+        return None
+    layout, uv = core.cached_layout(model, length_mm)
+    side = side_mod.side_of(arm)
+    axes, names = side_mod.axes(arm), side_mod.bone_names(arm)
+    co, beta_offsets = _shaped_rest(model, layout, axes)
+    me = _mesh(arm, model, layout, uv, co, side)
+    if created is not None:
+        created.add(me)
+    obj = bpy.data.objects.new(f"{arm.name} forearm", me)
+    if created is not None:
+        created.add(obj)
+    for coll in arm.users_collection:
+        coll.objects.link(obj)
+    obj.parent = arm
+    obj["nimble_tissue"] = TISSUE
+    obj["nimble_forearm_mm"] = float(length_mm)
+    obj.pass_index = OBJECT_PASS_INDEX
+    vertex_groups(obj, merged_weights(core.forearm_weights(layout)), names)
+    basis = obj.shape_key_add(name="Basis", from_mix=False)
+    key = me.shape_keys
+    key.use_relative = True
+    key.name = f"{arm.name} forearm keys"
+    for i in range(N_SHAPE_PCA):
+        kb = obj.shape_key_add(name=beta_key_name(i), from_mix=False)
+        kb.slider_min, kb.slider_max = -shape_mod.SLIDER_LIMIT, shape_mod.SLIDER_LIMIT
+        kb.points.foreach_set("co", (co + beta_offsets[i]).astype(np.float32).ravel())
+        kb.relative_key = basis
+        shape_mod.add_beta_driver(kb, arm, i, index=len(key.key_blocks) - 1)
+    _corrective_keys(obj, arm, layout, co, axes, names, basis)
+    mod = obj.modifiers.new(ARMATURE_MODIFIER, "ARMATURE")
+    mod.object = arm
+    mod.use_vertex_groups = True
+    mod.use_bone_envelopes = False
+    for hook in list(FOREARM_MATERIAL_HOOKS):
+        hook(obj, skin, model, arm)
+    if not len(me.materials) and len(skin.data.materials):
+        me.materials.append(skin.data.materials[0])
+    _hide_stump(skin, layout, created)
+    return obj
+
+
+def remove_forearm(arm):
+    """Remove the hand's forearm (and its mesh and material when nothing else uses them) and
+    show the stump again. Returns whether there was one."""
+    obj = forearm_of(arm)
+    skin = skin_of(arm)
+    if skin is not None:
+        _show_stump(skin)
+    if obj is None:
+        return False
+    me = obj.data
+    mats = [m for m in me.materials if m is not None and m.get("nimble_forearm")]
+    bpy.data.objects.remove(obj)
+    if me.users == 0:
+        bpy.data.meshes.remove(me)
+    for m in mats:
+        if m.users == 0:
+            bpy.data.materials.remove(m)
+    return True
+
+
+def set_forearm(arm, length_mm):
+    """Make the hand's forearm ``length_mm`` long (0: none). Only the forearm is rebuilt; the
+    hand's pose, shape and appearance stay. Returns the forearm object or None."""
+    length = core.forearm_length(length_mm)
+    current = forearm_of(arm)
+    if current is not None and length and \
+            abs(float(current.get("nimble_forearm_mm", -1)) - length) < 1e-9:
+        return current
+    remove_forearm(arm)
+    obj = build_forearm(arm, length) if length else None
+    from .util import tag_hand
+
+    tag_hand(arm, meshes=True)
+    return obj
+
+
+def on_forearm_changed(arm):
+    """``forearm_mm``'s update."""
+    if arm.nimble.suppress_updates:
+        return
+    try:
+        set_forearm(arm, arm.nimble.forearm_mm)
+    except Exception as exc:  # noqa: BLE001 - an update callback must not raise
+        print(f"NIMBLE: {arm.name}: could not rebuild the forearm: {exc}")

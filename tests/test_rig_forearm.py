@@ -1,0 +1,326 @@
+"""The rig's forearm (rig/forearm.py) against the core (nimble_addon.forearm): the property, the
+evaluated forearm vs ``forearm_from_forward`` for random θ / β / root rotations and hand-posed
+bones, the seam, reach, no inverted triangle over the wrist's range, removal and rebuild, its
+own pass index outside the hand's mask, left hands, and a saved file reopened in a fresh
+process."""
+
+import numpy as np
+import pytest
+
+from nimble_addon import forearm as fa_core
+
+from blender_helpers import (  # noqa: F401 - fixtures
+    addon,
+    addon_zip,
+    bpy_clean,
+    model_from_blender,
+    requires_bpy,
+    requires_packaged,
+    rig,
+    run_fresh_blender,
+)
+
+pytestmark = [requires_bpy, requires_packaged]
+TOL_MM = 0.01
+
+
+@pytest.fixture(scope="module")
+def model():
+    import nimble_addon
+
+    return nimble_addon.load_model()
+
+
+def _evaluated(bpy, obj):
+    """(n, 3) evaluated vertices of ``obj`` in model mm (world space; the hands here sit at the
+    origin, so that is their armature's space)."""
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    me = ev.to_mesh()
+    try:
+        co = np.empty(3 * len(me.vertices), np.float32)
+        me.vertices.foreach_get("co", co)
+        mw = np.array(ev.matrix_world)
+    finally:
+        ev.to_mesh_clear()
+    return model_from_blender(co.reshape(-1, 3).astype(np.float64) @ mw[:3, :3].T + mw[:3, 3])
+
+
+def _faces(obj):
+    loops = np.empty(len(obj.data.loops), np.int32)
+    obj.data.loops.foreach_get("vertex_index", loops)
+    return loops.reshape(-1, 3)
+
+
+def _core(model, layout, side="right", **kw):
+    from nimble_addon import forearm as fa
+    from nimble_addon.handedness import forward_side
+
+    out = model.forward(**kw) if side == "right" else forward_side(model, side, **kw)
+    return fa.forearm_from_forward(model, layout, out, kw.get("beta"))[0], out
+
+
+def _new_hand(bpy, addon, **kw):
+    return rig(addon, "hand").add_hand(bpy.context, **kw)
+
+
+def test_new_hands_have_a_forearm_outside_the_hand_mask(bpy_clean, addon):
+    bpy = bpy_clean
+    arm = _new_hand(bpy, addon)
+    forearm = rig(addon, "forearm")
+    assert arm.nimble.forearm_mm == rig(addon, "hand").DEFAULT_FOREARM_MM > 0
+    obj = forearm.forearm_of(arm)
+    assert obj is not None and obj.parent == arm and obj["nimble_tissue"] == "forearm"
+    assert "forearm" not in rig(addon, "util").hand_meshes(arm)
+    skin = rig(addon, "util").hand_meshes(arm)["skin"]
+    # own object index and own material index (the skin's mask is material index 200)
+    assert obj.pass_index == 4 and obj.pass_index != skin.pass_index
+    mat = obj.data.materials[0]
+    assert mat.pass_index == 210 and mat.get("nimble_forearm")
+    skin_mat = skin.data.materials[0]
+    assert skin_mat.pass_index == 200 and mat != skin_mat
+
+    def images(m):
+        return sorted(n.image.name for n in m.node_tree.nodes if n.type == "TEX_IMAGE" and n.image)
+
+    assert images(mat) == images(skin_mat)  # α updates of the skin's images reach it
+    assert skin.modifiers[-1].name == forearm.STUMP_MODIFIER
+
+
+def test_rig_forearm_matches_the_core(bpy_clean, addon, model):
+    bpy = bpy_clean
+    params, forearm, pose = rig(addon, "params"), rig(addon, "forearm"), rig(addon, "pose")
+    arm = _new_hand(bpy, addon)
+    obj = forearm.forearm_of(arm)
+    layout = fa_core.cached_layout(model, arm.nimble.forearm_mm)[0]
+    skin = rig(addon, "util").hand_meshes(arm)["skin"]
+    rng = np.random.default_rng(11)
+    worst, seam = 0.0, 0.0
+    for _ in range(3):
+        th, be, ro = rng.normal(size=30), rng.normal(size=20), rng.normal(size=3)
+        params.set_hand_params(arm, theta=th, beta=be, root_rotation=ro)
+        ref, _ = _core(model, layout, theta=th, beta=be, root_rotation=ro)
+        got = _evaluated(bpy, obj)
+        worst = max(worst, float(np.abs(got - ref).max()))
+        seam = max(seam, float(np.abs(got[: len(layout.loop)]
+                                      - _evaluated(bpy, skin)[layout.loop]).max()))
+    # bones posed by hand: the corrective drivers read the bones, not θ
+    q = rng.normal(size=(20, 4))
+    q[:, 0] = np.abs(q[:, 0]) + 1.5
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    pose.set_bone_quats(arm, q, keep_hemisphere=False)
+    arm.update_tag()
+    bpy.context.view_layer.update()
+    ref, _ = _core(model, layout, pose_aa=pose.current_pose_aa(arm), beta=be)
+    worst = max(worst, float(np.abs(_evaluated(bpy, obj) - ref).max()))
+    print(f"rig forearm vs core: max {worst:.5f} mm; seam vs skin loop {seam:.5f} mm")
+    assert worst < TOL_MM
+    assert seam < TOL_MM
+
+
+def test_reach_and_removal_keep_the_hand(bpy_clean, addon, model):
+    bpy = bpy_clean
+    params, forearm = rig(addon, "params"), rig(addon, "forearm")
+    arm = _new_hand(bpy, addon)
+    be = np.random.default_rng(2).normal(size=20)
+    params.set_hand_params(arm, beta=be)
+    skin = rig(addon, "util").hand_meshes(arm)["skin"]
+    n_faces = len(skin.data.polygons)
+    arm.nimble.forearm_mm = 0.0
+    bpy.context.view_layer.update()
+    assert forearm.forearm_of(arm) is None
+    assert forearm.STUMP_MODIFIER not in skin.modifiers
+    assert forearm.STUMP_ATTRIBUTE not in skin.data.attributes
+    assert not any(o.name.endswith("forearm") for o in bpy.data.objects)
+    ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    assert len(ev.data.polygons) == n_faces  # the stump is back
+    for length in (150.0, 120.0):
+        arm.nimble.forearm_mm = length
+        bpy.context.view_layer.update()
+        obj = forearm.forearm_of(arm)
+        layout = fa_core.cached_layout(model, length)[0]
+        ref, out = _core(model, layout, beta=be)
+        assert np.abs(_evaluated(bpy, obj) - ref).max() < TOL_MM  # β kept
+    # the packaged hand at rest (mean shape and pose) reaches the length past the wrist joint
+    # (other shapes scale it with the hand's length)
+    params.set_hand_params(arm, beta=np.zeros(20))
+    ref, out = _core(model, layout)
+    reach = float(((_evaluated(bpy, obj) - out.joints[0, 0]) @ layout.axis).max())
+    print(f"forearm_mm {length}: reach {reach:.2f} mm past the wrist joint")
+    assert reach >= length
+
+
+def _wrist_rotation(layout, flex_deg, dev_deg, pro_deg):
+    from nimble_addon.rotations import aa_to_matrix, matrix_to_aa
+
+    r = (aa_to_matrix(np.radians(pro_deg) * layout.axis[None])[0]
+         @ aa_to_matrix(np.radians(dev_deg) * layout.e2[None])[0]
+         @ aa_to_matrix(np.radians(flex_deg) * layout.e1[None])[0])
+    return matrix_to_aa(r[None])[0]
+
+
+def test_no_inverted_triangle_over_the_wrist_range(bpy_clean, addon, model):
+    from nimble_addon.rotations import aa_to_matrix
+
+    bpy = bpy_clean
+    params, forearm = rig(addon, "params"), rig(addon, "forearm")
+    arm = _new_hand(bpy, addon)
+    obj = forearm.forearm_of(arm)
+    layout = fa_core.cached_layout(model, arm.nimble.forearm_mm)[0]
+    skin = rig(addon, "util").hand_meshes(arm)["skin"]
+    # the forearm's faces and the hand's skin faces within 25 mm of the seam: the wrist
+    sf = _faces(skin)
+    t = (model.vert[model.tissue_slices["skin"]] - model.rest_joints()[0, 0]) @ layout.axis
+    near = ((t[sf] > layout.cut_mm - 25.0) & ~layout.hidden[sf]).all(axis=1)
+    n_skin = len(skin.data.vertices)
+    f = np.concatenate([sf[near], _faces(obj) + n_skin])
+
+    def wrist():
+        return np.concatenate([_evaluated(bpy, skin), _evaluated(bpy, obj)])
+
+    def normals(v):
+        n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    params.set_hand_params(arm, theta=np.zeros(30), root_rotation=np.zeros(3))
+    rest_n = normals(wrist())
+    worst = 1.0
+    theta = np.random.default_rng(5).normal(size=30) * 1.5
+    for flex, dev, pro in [(-80, 0, 0), (80, 0, 0), (0, -30, 0), (0, 20, 0), (0, 0, -90),
+                           (0, 0, 90), (60, 20, 90), (-80, -30, -90)]:
+        rot = _wrist_rotation(layout, flex, dev, pro)
+        params.set_hand_params(arm, theta=theta, root_rotation=rot)
+        r = aa_to_matrix(rot[None])[0]
+        worst = min(worst, float((normals(wrist()) * (rest_n @ r.T)).sum(1).min()))
+    print(f"min cos(face normal, rotated rest normal) over the wrist range: {worst:.3f}")
+    assert worst > 0.2
+
+
+def test_left_hand_forearm(bpy_clean, addon, model):
+    bpy = bpy_clean
+    params, forearm = rig(addon, "params"), rig(addon, "forearm")
+    arm = _new_hand(bpy, addon, side="LEFT")
+    obj = forearm.forearm_of(arm)
+    layout = fa_core.cached_layout(model, arm.nimble.forearm_mm)[0]
+    rng = np.random.default_rng(8)
+    th, be, ro = rng.normal(size=30), rng.normal(size=20), rng.normal(size=3)
+    params.set_hand_params(arm, theta=th, beta=be, root_rotation=ro)
+    ref, _ = _core(model, layout, side="left", theta=th, beta=be, root_rotation=ro)
+    assert np.abs(_evaluated(bpy, obj) - ref).max() < TOL_MM
+    assert obj.vertex_groups[0].name.endswith(".L")
+    # outward faces: the evaluated tube's signed volume with a cap at each end is positive
+    v = _evaluated(bpy, obj)
+    f = _faces(obj)
+    c = v[: len(layout.loop)].mean(0)
+    vol = np.einsum("ij,ij->i", v[f[:, 0]] - c, np.cross(v[f[:, 1]] - c, v[f[:, 2]] - c)).sum()
+    assert vol > 0
+
+
+def test_render_scene_rig_builder_has_the_forearm(bpy_clean, addon, model):
+    import importlib
+
+    scene_mod = importlib.import_module(f"{addon.__name__}.rendering.scene")
+    bpy = bpy_clean
+    hand = scene_mod.HandScene(bpy.context.scene, tissues=("skin",), builder="rig",
+                               forearm_mm=200.0)
+    assert hand.forearm is not None and hand.forearm.obj.pass_index == 4
+    assert "forearm" not in hand.meshes
+    hand.set_params(alpha=np.full(10, 0.8))
+    col = np.empty(4 * len(hand.forearm.obj.data.vertices), np.float32)
+    hand.forearm.obj.data.attributes["nimble_forearm_colour"].data.foreach_get("color", col)
+    assert 0.0 < col.reshape(-1, 4)[:, :3].min() < col.reshape(-1, 4)[:, :3].max() < 1.0
+    hand.set_view("xray")
+    assert hand.forearm.obj.hide_render
+    hand.set_view("skin")
+    assert not hand.forearm.obj.hide_render
+    hand.remove()
+    assert not any(o.name.endswith("forearm") for o in bpy.data.objects)
+    # the default render scene builds no forearm for the rig either (forearm_mm = 0)
+    hand = scene_mod.HandScene(bpy.context.scene, tissues=("skin",), builder="rig")
+    assert hand.forearm is None and hand.armature.nimble.forearm_mm == 0
+
+
+SAVE = """
+import importlib
+params = importlib.import_module(ADDON.__name__ + ".rig.params")
+hand = importlib.import_module(ADDON.__name__ + ".rig.hand")
+arm = hand.add_hand(bpy.context, forearm_mm=180.0)
+bpy.ops.wm.save_as_mainfile(filepath=ARGS[0])
+emit({"saved": True})
+"""
+
+REOPEN = """
+import importlib
+import numpy as np
+import nimble_addon
+from nimble_addon import forearm as fa
+params = importlib.import_module(ADDON.__name__ + ".rig.params")
+rf = importlib.import_module(ADDON.__name__ + ".rig.forearm")
+bpy.ops.wm.open_mainfile(filepath=ARGS[0])
+arm = bpy.data.objects["NIMBLE Hand"]
+obj = rf.forearm_of(arm)
+model = nimble_addon.load_model()
+layout = fa.build_layout(model, 180.0)
+rng = np.random.default_rng(1)
+th, be, ro = rng.normal(size=30), rng.normal(size=20), rng.normal(size=3)
+params.set_hand_params(arm, theta=th, beta=be, root_rotation=ro)
+ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+me = ev.to_mesh()
+co = np.array([tuple(v.co) for v in me.vertices])
+ev.to_mesh_clear()
+M = np.asarray(nimble_addon.MODEL_TO_BLENDER)
+mm = (co - M[:3, 3]) @ np.linalg.inv(M[:3, :3]).T
+ref = fa.forearm_from_forward(model, layout, model.forward(theta=th, beta=be, root_rotation=ro),
+                              be)[0]
+emit({"err": float(np.abs(mm - ref).max()), "forearm_mm": arm.nimble.forearm_mm,
+      "stump": "NIMBLE Stump" in arm.children[0].modifiers or any(
+          "NIMBLE Stump" in c.modifiers for c in arm.children)})
+"""
+
+
+def test_saved_file_reopened_in_a_fresh_process(addon_zip, tmp_path):
+    blend = tmp_path / "forearm.blend"
+    run_fresh_blender(SAVE, zip_path=addon_zip, args=[str(blend)], timeout=400)
+    (res,) = run_fresh_blender(REOPEN, zip_path=addon_zip, args=[str(blend)], timeout=400)
+    assert res["forearm_mm"] == 180.0 and res["stump"]
+    assert res["err"] < TOL_MM
+
+
+def test_gltf_export_carries_the_forearm(bpy_clean, addon, model, tmp_path):
+    from scipy.spatial import cKDTree
+
+    bpy = bpy_clean
+    params, forearm, anim = rig(addon, "params"), rig(addon, "forearm"), rig(addon, "animation")
+    arm = _new_hand(bpy, addon, tissues=("skin",))
+    rng = np.random.default_rng(3)
+    params.set_hand_params(arm, beta=rng.normal(size=20))
+    for f in (1, 2):
+        params.set_hand_params(arm, theta=rng.normal(size=30), root_rotation=rng.normal(size=3))
+        anim.keyframe_pose(arm, f)
+    bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, 2
+    obj = forearm.forearm_of(arm)
+    skin = rig(addon, "util").hand_meshes(arm)["skin"]
+    stump = np.empty(len(skin.data.polygons), dtype=bool)
+    skin.data.attributes[forearm.STUMP_ATTRIBUTE].data.foreach_get("value", stump)
+    ref = {}
+    for f in (1, 2):
+        bpy.context.scene.frame_set(f)
+        ref[f] = _evaluated(bpy, obj)
+    out = tmp_path / "hand.glb"
+    assert bpy.ops.nimble.export(filepath=str(out), format="GLTF") == {"FINISHED"}
+    assert forearm.forearm_of(arm) == obj
+    n_forearm = len(obj.data.polygons)
+    from blender_helpers import clear_scene
+
+    clear_scene()
+    bpy.ops.import_scene.gltf(filepath=str(out))
+    meshes = {len(o.data.polygons): o for o in bpy.context.scene.objects
+              if o.type == "MESH" and o.find_armature()}
+    assert sorted(meshes) == sorted([n_forearm, int((~stump).sum())])
+    imported = meshes[n_forearm]
+    worst = 0.0
+    for f in (1, 2):
+        bpy.context.scene.frame_set(f)
+        d, _ = cKDTree(ref[f]).query(_evaluated(bpy, imported))
+        worst = max(worst, float(d.max()))
+    print(f"glTF forearm round trip: max {worst:.5f} mm")
+    assert worst < 0.1
