@@ -204,7 +204,8 @@ def cached_layout(model, length_mm):
     hit = _LAYOUTS.get(key)
     if hit is None or hit[0] is not model:
         layout = build_layout(model, length_mm)
-        uv = corner_uvs(model, layout).astype(np.float32) if model.skin_uv is not None else None
+        uv = corner_uvs(model, layout).astype(np.float32) if model.skin_uv is not None \
+            and model.skin_uv_f is not None else None
         hit = _LAYOUTS[key] = (model, layout, uv)
         while len(_LAYOUTS) > 8:
             _LAYOUTS.pop(next(iter(_LAYOUTS)))
@@ -327,15 +328,18 @@ def corner_uvs(model, layout, max_spread=0.03):
         cands.setdefault(int(v), set()).add(int(u))
     cand = [np.array(sorted(cands[int(v)])) for v in layout.loop]
     out = np.zeros(layout.faces.shape + (2,))
+    chosen = {}  # faces of every ring join the same loop positions: choose once per set
     for fi, face in enumerate(layout.faces):
-        pos = sorted({int(layout.loop_pos[k]) for k in face})
-        best, best_d = None, np.inf
-        grids = np.meshgrid(*[cand[p] for p in pos], indexing="ij")
-        for combo in zip(*[g.ravel() for g in grids]):
-            pts = uv[list(combo)]
-            d = np.ptp(pts, axis=0).sum()
-            if d < best_d:
-                best, best_d = dict(zip(pos, combo)), d
+        pos = tuple(sorted({int(layout.loop_pos[k]) for k in face}))
+        if pos not in chosen:
+            best, best_d = None, np.inf
+            grids = np.meshgrid(*[cand[p] for p in pos], indexing="ij")
+            for combo in zip(*[g.ravel() for g in grids]):
+                d = np.ptp(uv[list(combo)], axis=0).sum()
+                if d < best_d:
+                    best, best_d = dict(zip(pos, combo)), d
+            chosen[pos] = best, best_d
+        best, best_d = chosen[pos]
         pts = uv[[best[int(layout.loop_pos[k])] for k in face]]
         if best_d > max_spread:  # the loop crosses a seam here: one texel for the whole face
             pts[:] = pts[0]

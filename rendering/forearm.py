@@ -162,6 +162,7 @@ class ForearmObject:
         mask.vertex_group = STUMP_GROUP
         mask.invert_vertex_group = True
         self.skin_obj, self.mask = skin_obj, mask
+        rig_forearm.add_seam_normals(obj, skin_obj, len(lay.loop))
 
     def _corner_uv(self, side):
         return self._uv[:, [0, 2, 1]] if side == "left" else self._uv

@@ -45,6 +45,8 @@ ARMATURE_MODIFIER = "NIMBLE Armature"
 STUMP_ATTRIBUTE = "nimble_stump"
 STUMP_MODIFIER = "NIMBLE Stump"
 STUMP_GROUP_NAME = "NIMBLE Hide Stump"
+SEAM_MODIFIER = "NIMBLE Seam Normals"
+SEAM_GROUP = "NIMBLE seam"
 FADE_ATTR = "nimble_forearm_fade"
 COLOUR_ATTR = "nimble_forearm_colour"
 #: Called as hook(forearm_object, skin_object, model, armature) once the forearm exists.
@@ -114,6 +116,27 @@ def _show_stump(skin):
         skin.data.attributes.remove(attr)
 
 
+def add_seam_normals(forearm_obj, skin_obj, n_loop):
+    """Render-time custom normals on the forearm's ring 0 (its first ``n_loop`` vertices)
+    copied from the evaluated skin: each object would otherwise shade the shared loop with its
+    own faces' normals only, which draws a thin line along the seam. Render only: the
+    transfer builds a search tree of the skin on every evaluation (~40 ms on the packaged
+    hand), too slow for the viewport."""
+    group = forearm_obj.vertex_groups.get(SEAM_GROUP) or forearm_obj.vertex_groups.new(
+        name=SEAM_GROUP)
+    group.add(list(range(int(n_loop))), 1.0, "REPLACE")
+    mod = forearm_obj.modifiers.get(SEAM_MODIFIER) or forearm_obj.modifiers.new(
+        SEAM_MODIFIER, "DATA_TRANSFER")
+    mod.object = skin_obj
+    mod.use_loop_data = True
+    mod.data_types_loops = {"CUSTOM_NORMAL"}
+    mod.loop_mapping = "NEAREST_NORMAL"
+    mod.vertex_group = SEAM_GROUP
+    mod.show_viewport = False
+    mod.show_render = True
+    return mod
+
+
 # --------------------------------------------------------------------------- building
 def _shaped_rest(model, layout, axes):
     """Blender-space forearm at β = 0 (V, 3) and its β key offsets (20, V, 3)."""
@@ -181,10 +204,11 @@ def build_forearm(arm, length_mm, model=None, created=None):
     skin = skin_of(arm)
     if skin is None:
         raise ValueError(f"{arm.name!r} has no skin: the forearm grows from it")
-    if not core.forearm_supported(model):
-        print(f"NIMBLE: {arm.name}: this model's skin has no wrist loop to grow a forearm from")
+    try:
+        layout, uv = core.cached_layout(model, length_mm)
+    except ValueError as exc:  # e.g. the toy models' skin: no single wrist loop
+        print(f"NIMBLE: {arm.name}: no forearm: {exc}")
         return None
-    layout, uv = core.cached_layout(model, length_mm)
     side = side_mod.side_of(arm)
     axes, names = side_mod.axes(arm), side_mod.bone_names(arm)
     co, beta_offsets = _shaped_rest(model, layout, axes)
@@ -216,6 +240,7 @@ def build_forearm(arm, length_mm, model=None, created=None):
     mod.object = arm
     mod.use_vertex_groups = True
     mod.use_bone_envelopes = False
+    add_seam_normals(obj, skin, len(layout.loop))
     for hook in list(FOREARM_MATERIAL_HOOKS):
         hook(obj, skin, model, arm)
     if not len(me.materials) and len(skin.data.materials):

@@ -123,14 +123,14 @@ print(json.dumps({{"mods": [m.type for m in skin.modifiers],
     assert data["colliders"] == ["bone", "muscle"]
 
 
-def test_render_grows_a_forearm_with_the_mesh_builder(tmp_path):
+@pytest.mark.parametrize("builder", ["mesh", "rig"])
+def test_render_grows_a_forearm_with_either_builder(tmp_path, builder):
     out, blend = tmp_path / "arm.png", tmp_path / "arm.blend"
     args = ("render", "--pose", "rest", "--out", out, "--resolution", "40", "40", "--samples", "1")
-    for bad in (("--forearm-mm", "150"), ("--forearm-mm", "5", "--builder", "mesh")):
-        res = run_cli(*args, *bad)
-        assert res.returncode == 2 and "--forearm-mm" in res.stderr, res.stderr[-2000:]
-        assert not out.exists()
-    res = run_cli(*args, "--builder", "mesh", "--forearm-mm", "150", "--blend", blend)
+    res = run_cli(*args, "--forearm-mm", "5", "--builder", builder)
+    assert res.returncode == 2 and "--forearm-mm" in res.stderr, res.stderr[-2000:]
+    assert not out.exists()
+    res = run_cli(*args, "--builder", builder, "--forearm-mm", "150", "--blend", blend)
     assert res.returncode == 0, res.stderr[-2000:]
     assert out.is_file()
     _, data = run_blender(f"""
