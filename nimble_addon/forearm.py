@@ -43,6 +43,10 @@ FADE_MM = 25.0
 #: Over this length (mm) past the seam the rings give up the wrist loop's own deformation
 #: (skinning weights and pose correctives) for the root's rigid motion.
 SEAM_BLEND_MM = 40.0
+#: Over this length (mm) on each side of the seam the renders' subsurface scattering fades
+#: out: Cycles' random walk stays inside one object, and walks that leave the skin (or the
+#: forearm) through the open seam are lost, which drew a thin dark line along it.
+SEAM_SUBSURFACE_MM = 8.0
 MCP_JOINTS = (6, 11, 16, 21)
 MIDDLE_TIP = 14
 
@@ -75,7 +79,8 @@ class ForearmLayout:
     reach past the wrist joint at that size; seam_blend (V,): the share of its loop vertex's
     deformation a vertex keeps (1 on ring 0, 0 from ``SEAM_BLEND_MM`` on); loop_weights
     (n, 25): the loop vertices' skinning weights; loop_correctives (n, 3, 171): their pose
-    corrective columns (mm).
+    corrective columns (mm); skin_t_mm (N_skin,): each template skin vertex's distance past
+    the wrist joint along the axis.
     """
 
     axis: np.ndarray
@@ -94,6 +99,7 @@ class ForearmLayout:
     seam_blend: np.ndarray
     loop_weights: np.ndarray
     loop_correctives: np.ndarray
+    skin_t_mm: np.ndarray
     cut_mm: float = CUT_MM
 
     @property
@@ -179,7 +185,7 @@ def build_layout(model, length_mm=240.0, cut_mm=CUT_MM):
                          length_mm=length_mm, seam_blend=blend,
                          loop_weights=np.asarray(model.all_sw[skin_idx], dtype=np.float64),
                          loop_correctives=np.asarray(model.all_pbs[skin_idx], dtype=np.float64),
-                         cut_mm=float(cut_mm))
+                         skin_t_mm=t, cut_mm=float(cut_mm))
 
 
 def forearm_length(value):
@@ -276,6 +282,21 @@ def side_faces(layout, side="right"):
     from .handedness import check_side, rewind_faces
 
     return rewind_faces(layout.faces) if check_side(side) == "left" else layout.faces
+
+
+def seam_subsurface_damping(layout):
+    """(skin (N_skin,), forearm (V,)) in [0, 1]: how much of the subsurface scattering the
+    renders take away near the seam (1 on the loop, smoothly 0 at ``SEAM_SUBSURFACE_MM``
+    from it on either side)."""
+
+    def falloff(d_mm):
+        x = 1.0 - np.clip(np.asarray(d_mm, dtype=np.float64) / SEAM_SUBSURFACE_MM, 0.0, 1.0)
+        return x * x * (3 - 2 * x)
+
+    loop_t = layout.skin_t_mm[layout.loop]
+    skin = falloff(np.maximum(loop_t.min() - layout.skin_t_mm, 0.0))
+    skin[layout.loop] = 1.0
+    return skin, falloff(layout.t_mm)
 
 
 def forearm_weights(layout):

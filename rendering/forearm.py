@@ -44,6 +44,34 @@ def _node(nt, kind, name, location, **props):
     return n
 
 
+def damp_seam_subsurface(mat):
+    """Multiply a skin material's subsurface weight by 1 - the mesh attribute
+    ``SUBSURFACE_ATTR`` (0 where a mesh lacks it): near the forearm's seam, where Cycles'
+    random walk would lose the light that leaves one object through the open seam and draw a
+    dark line, the skin scatters less. Idempotent."""
+    nt = mat.node_tree
+    if nt is None or nt.nodes.get("seam subsurface") is not None:
+        return
+    bsdf = nt.nodes.get("Skin BSDF")
+    if bsdf is None:
+        return
+    sock = bsdf.inputs["Subsurface Weight"]
+    link = next((lk for lk in nt.links if lk.to_socket == sock), None)
+    attr = _node(nt, "ShaderNodeAttribute", "seam subsurface", (100, -900),
+                 attribute_name=rig_forearm.SUBSURFACE_ATTR)
+    keep = _node(nt, "ShaderNodeMath", "1 - seam subsurface", (300, -900), operation="SUBTRACT")
+    keep.inputs[0].default_value = 1.0
+    nt.links.new(attr.outputs["Fac"], keep.inputs[1])
+    mul = _node(nt, "ShaderNodeMath", "seam subsurface weight", (500, -900),
+                operation="MULTIPLY")
+    if link is not None:
+        nt.links.new(link.from_socket, mul.inputs[0])
+    else:
+        mul.inputs[0].default_value = sock.default_value
+    nt.links.new(keep.outputs[0], mul.inputs[1])
+    nt.links.new(mul.outputs[0], sock)
+
+
 def forearm_material(skin_mat, name):
     """A copy of the skin material ``skin_mat`` that fades into the forearm's skin (see the
     module docstring)."""
@@ -146,6 +174,8 @@ class ForearmObject:
         fade.data.foreach_set("value", lay.fade.astype(np.float32))
         me.attributes.new(COLOUR_ATTR, "FLOAT_COLOR", "POINT")
         me.polygons.foreach_set("use_smooth", np.ones(len(faces), dtype=bool))
+        if skin_mat is not None:
+            damp_seam_subsurface(skin_mat)
         self.material = forearm_material(skin_mat, f"{name} forearm skin") if skin_mat else None
         if self.material is not None:
             me.materials.append(self.material)
@@ -163,6 +193,7 @@ class ForearmObject:
         mask.invert_vertex_group = True
         self.skin_obj, self.mask = skin_obj, mask
         rig_forearm.add_seam_normals(obj, skin_obj, len(lay.loop))
+        rig_forearm.set_seam_subsurface(skin_obj.data, me, lay)
 
     def _corner_uv(self, side):
         return self._uv[:, [0, 2, 1]] if side == "left" else self._uv
@@ -231,6 +262,7 @@ def texture_rig_forearm(obj, skin_obj, model, arm):
     skin_mat = find_skin_material(skin_obj)
     if skin_mat is None:
         return
+    damp_seam_subsurface(skin_mat)
     obj.data.materials.clear()
     obj.data.materials.append(forearm_material(skin_mat, f"{arm.name} forearm skin"))
     set_forearm_colour(obj.data, model, _rig_layout(arm, obj, model),
@@ -257,6 +289,11 @@ class RigForearm:
         self.layout = _rig_layout(arm, self.obj, model)
         skin = rig_forearm.skin_of(arm)
         self.mask = None if skin is None else skin.modifiers.get(rig_forearm.STUMP_MODIFIER)
+        from .material import find_skin_material
+
+        skin_mat = find_skin_material(skin)
+        if skin_mat is not None:  # (a rebuilt skin material loses the damping)
+            damp_seam_subsurface(skin_mat)
 
     def set_alpha(self, alpha):
         set_forearm_colour(self.obj.data, self.model, self.layout, alpha)

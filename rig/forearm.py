@@ -49,6 +49,7 @@ SEAM_MODIFIER = "NIMBLE Seam Normals"
 SEAM_GROUP = "NIMBLE seam"
 FADE_ATTR = "nimble_forearm_fade"
 COLOUR_ATTR = "nimble_forearm_colour"
+SUBSURFACE_ATTR = "nimble_seam_subsurface"
 #: Called as hook(forearm_object, skin_object, model, armature) once the forearm exists.
 FOREARM_MATERIAL_HOOKS = []
 
@@ -91,6 +92,17 @@ def keep_stump_last(skin):
         skin.modifiers.move(index, len(skin.modifiers) - 1)
 
 
+def set_seam_subsurface(skin_me, forearm_me, layout):
+    """The point attribute ``SUBSURFACE_ATTR`` on both meshes (``seam_subsurface_damping``:
+    what the renders' materials take off the subsurface weight near the seam)."""
+    for me, values in zip((skin_me, forearm_me), core.seam_subsurface_damping(layout)):
+        if me is None:
+            continue
+        attr = me.attributes.get(SUBSURFACE_ATTR) or me.attributes.new(SUBSURFACE_ATTR, "FLOAT",
+                                                                         "POINT")
+        attr.data.foreach_set("value", values.astype(np.float32))
+
+
 def _hide_stump(skin, layout, created=None):
     me = skin.data
     faces = np.empty(3 * len(me.polygons), dtype=np.int32)
@@ -111,9 +123,10 @@ def _show_stump(skin):
     mod = skin.modifiers.get(STUMP_MODIFIER)
     if mod is not None:
         skin.modifiers.remove(mod)
-    attr = skin.data.attributes.get(STUMP_ATTRIBUTE)
-    if attr is not None:
-        skin.data.attributes.remove(attr)
+    for name in (STUMP_ATTRIBUTE, SUBSURFACE_ATTR):
+        attr = skin.data.attributes.get(name)
+        if attr is not None:
+            skin.data.attributes.remove(attr)
 
 
 def add_seam_normals(forearm_obj, skin_obj, n_loop):
@@ -241,6 +254,7 @@ def build_forearm(arm, length_mm, model=None, created=None):
     mod.use_vertex_groups = True
     mod.use_bone_envelopes = False
     add_seam_normals(obj, skin, len(layout.loop))
+    set_seam_subsurface(skin.data, me, layout)
     for hook in list(FOREARM_MATERIAL_HOOKS):
         hook(obj, skin, model, arm)
     if not len(me.materials) and len(skin.data.materials):

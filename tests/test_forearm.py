@@ -178,3 +178,14 @@ def test_skinning_weights_and_correctives_blend_from_the_loop(model, layout):
     c = fa.forearm_correctives(layout)
     np.testing.assert_allclose(c[:n], np.asarray(model.all_pbs[skin])[layout.loop])
     assert np.all(c[far] == 0)
+
+
+def test_seam_subsurface_damping_is_one_on_the_loop_and_fades_within_its_length(model, layout):
+    skin, arm = fa.seam_subsurface_damping(layout)
+    n = len(layout.loop)
+    assert np.all(skin[layout.loop] == 1.0) and np.all(arm[:n] == 1.0)
+    assert np.all((skin >= 0) & (skin <= 1)) and np.all((arm >= 0) & (arm <= 1))
+    far_skin = layout.skin_t_mm < layout.skin_t_mm[layout.loop].min() - fa.SEAM_SUBSURFACE_MM
+    assert far_skin.any() and np.all(skin[far_skin] == 0.0)
+    assert np.all(arm[layout.t_mm >= fa.SEAM_SUBSURFACE_MM] == 0.0)
+    assert 0 < skin[~far_skin & ~layout.hidden].min() < 1  # a smooth fade, not a step

@@ -84,6 +84,17 @@ def test_new_hands_have_a_forearm_outside_the_hand_mask(bpy_clean, addon):
 
     assert images(mat) == images(skin_mat)  # α updates of the skin's images reach it
     assert skin.modifiers[-1].name == forearm.STUMP_MODIFIER
+    # the renders' subsurface scattering fades out at the seam on both sides (see the core)
+    for m in (mat, skin_mat):
+        assert m.node_tree.nodes.get("seam subsurface") is not None
+    n = len(fa_core.cached_layout(rig(addon, "models").get_model(""), 240.0)[0].loop)
+    for o in (obj, skin):
+        d = np.empty(len(o.data.vertices), np.float32)
+        o.data.attributes[forearm.SUBSURFACE_ATTR].data.foreach_get("value", d)
+        assert d.max() == 1.0 and d.min() == 0.0
+    d = np.empty(len(obj.data.vertices), np.float32)
+    obj.data.attributes[forearm.SUBSURFACE_ATTR].data.foreach_get("value", d)
+    assert np.all(d[:n] == 1.0)
 
 
 def test_rig_forearm_matches_the_core(bpy_clean, addon, model):
