@@ -43,7 +43,7 @@ class NIMBLE_OT_render_setup(_HandOperator, bpy.types.Operator):
     def execute(self, context):
         import numpy as np
 
-        from ..rendering import camera, material, presets, world
+        from ..rendering import camera, forearm, material, presets, world
         from ..rig.models import get_model
 
         arm = active_hand(context)
@@ -57,6 +57,7 @@ class NIMBLE_OT_render_setup(_HandOperator, bpy.types.Operator):
                 meshes = hand_meshes(arm)
                 material.setup_hand_materials(meshes, model, alpha=np.array(arm.nimble.alpha),
                                               name=arm.name)
+                forearm.refresh_rig_forearm(arm)
                 material.set_view_mode(meshes, s.view_mode, xray_strength=s.xray_strength,
                                        scene=context.scene)
                 progress(1, 4, "preset")

@@ -269,6 +269,17 @@ def texture_rig_forearm(obj, skin_obj, model, arm):
                        np.asarray(arm.nimble.alpha, dtype=np.float64))
 
 
+def refresh_rig_forearm(arm):
+    """After a rig hand's skin material was rebuilt: its subsurface fades at the seam again
+    and the forearm's wrist colour follows the hand's α."""
+    from .material import find_skin_material
+
+    skin_mat = find_skin_material(rig_forearm.skin_of(arm))
+    if skin_mat is not None and rig_forearm.forearm_of(arm) is not None:
+        damp_seam_subsurface(skin_mat)
+    update_rig_forearm_colour(arm)
+
+
 def update_rig_forearm_colour(arm):
     """After an α change of a rig hand: its forearm's wrist colour follows."""
     obj = rig_forearm.forearm_of(arm)

@@ -95,6 +95,10 @@ def test_new_hands_have_a_forearm_outside_the_hand_mask(bpy_clean, addon):
     d = np.empty(len(obj.data.vertices), np.float32)
     obj.data.attributes[forearm.SUBSURFACE_ATTR].data.foreach_get("value", d)
     assert np.all(d[:n] == 1.0)
+    # the render set-up rebuilds the skin material: the fade comes back with it
+    bpy.context.view_layer.objects.active = arm
+    assert bpy.ops.nimble.render_setup() == {"FINISHED"}
+    assert skin.data.materials[0].node_tree.nodes.get("seam subsurface") is not None
 
 
 def test_rig_forearm_matches_the_core(bpy_clean, addon, model):
