@@ -339,3 +339,33 @@ def test_gltf_export_carries_the_forearm(bpy_clean, addon, model, tmp_path):
         worst = max(worst, float(d.max()))
     print(f"glTF forearm round trip: max {worst:.5f} mm")
     assert worst < 0.1
+
+
+def test_rig_batch_masks_leave_the_forearm_out(tmp_path):
+    """A one-sample dataset batch with the rig builder: the forearm is in the render (object
+    index 4, its own index in the annotation) and outside the hand's amodal skin mask."""
+    import json
+
+    import OpenEXR
+    from render_support import run_cli
+
+    job = {"samples": 1, "seed": 3, "preset": "preview", "resolution": [96, 96],
+           "cycles_samples": 1, "passes": ["tissue_index", "amodal"], "forearm_mm": 240,
+           "tissues": ["skin"]}
+    (tmp_path / "job.json").write_text(json.dumps(job))
+    out = tmp_path / "out"
+    res = run_cli("batch", "--job", tmp_path / "job.json", "--out", out, "--builder", "rig")
+    assert res.returncode == 0, res.stderr[-3000:]
+    ann = json.loads((out / "000000.json").read_text())
+    assert ann["passes"]["tissue_index"]["forearm"] == 4
+    with OpenEXR.File(str(out / "000000.masks.exr")) as f:
+        skin = np.asarray(f.channels()["skin"].pixels)
+    with OpenEXR.File(str(out / "000000.exr"), separate_channels=True) as f:
+        part = next(p for p in f.parts if "Object Index" in p.name())
+        index = np.rint(next(iter(part.channels.values())).pixels)
+    forearm = index == 4
+    assert forearm.sum() > 20 and (index == 1).sum() > 20
+    # the hand's mask covers the visible hand, not the visible forearm (the hand may lie
+    # behind a few forearm pixels)
+    assert skin[index == 1].mean() > 0.97
+    assert skin[forearm].mean() < 0.1
