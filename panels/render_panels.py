@@ -7,7 +7,7 @@ from pathlib import Path
 import bpy
 from bpy.props import EnumProperty, FloatProperty, PointerProperty
 
-from ..rendering import material, world
+from ..rendering import forearm, material, world
 from ..rig.util import active_hand, hand_meshes
 
 _ROOT = Path(__file__).resolve().parents[1]
@@ -93,9 +93,11 @@ class NimbleRenderSettings(bpy.types.PropertyGroup):
     def register(cls):
         bpy.types.Scene.nimble_render = PointerProperty(type=cls)
         material.register_handlers()
+        forearm.register_hooks()
 
     @classmethod
     def unregister(cls):
+        forearm.unregister_hooks()
         material.unregister_handlers()
         del bpy.types.Scene.nimble_render
 

@@ -31,6 +31,7 @@ from ..nimble_addon.handedness import check_side
 from ..nimble_addon.handedness import faces as side_faces
 from ..nimble_addon.mano import has_mano
 from ..nimble_addon.mesh import planar_uv
+from ..rig.forearm import forearm_of
 from ..rig.hand import add_hand
 from ..rig.models import get_model
 from ..rig.params import set_hand_params
@@ -38,7 +39,7 @@ from ..rig.pose import set_pose_aa
 from ..rig.util import hand_meshes
 from . import material as rmat
 from .annotate import keypoint_visibility, skin_bvh
-from .forearm import ForearmObject
+from .forearm import ForearmObject, RigForearm
 
 TISSUES = TISSUES_OUTSIDE_IN
 LIGHT_NAME = "NIMBLE Light"
@@ -78,6 +79,7 @@ class HandScene:
         self.armature = None
         self.side = check_side(side)  # right or left (the mirror image; see set_side)
         self.name = name
+        self.forearm_mm = float(forearm_mm or 0.0)
         self.offset = np.zeros(3)  # world metres (set_offset)
         self.mano = has_mano(self.model)  # annotate the skin in MANO's topology too
         # Skin-muscle collision handling in the core's forward pass (mesh builder; the rig
@@ -91,7 +93,10 @@ class HandScene:
         self.skin_material = rmat.setup_hand_materials(self.meshes, self.model,
                                                        alpha=self.alpha, name=name, pack=False)
         self.forearm = None
-        if forearm_mm and builder == "mesh" and "skin" in self.meshes:
+        if builder == "rig" and getattr(self, "_rig_forearm", None) is not None:
+            self.forearm = RigForearm(self.armature, self.model)
+            self.forearm.set_alpha(self.alpha)
+        elif forearm_mm and builder == "mesh" and "skin" in self.meshes:
             if forearm_supported(self.model):
                 self.forearm = ForearmObject(self.scene, self.model, self.meshes["skin"],
                                              self.skin_material, forearm_mm, name, model_to_blender,
@@ -106,9 +111,10 @@ class HandScene:
     def _build_rig(self, name):
         ctx = bpy.context
         self.armature = add_hand(ctx, model_path=self.model_path, tissues=self.tissues,
-                                 name=name, side=self.side)
+                                 name=name, side=self.side, forearm_mm=self.forearm_mm)
         self.armature.location = tuple(self.offset)
         self.meshes = hand_meshes(self.armature)
+        self._rig_forearm = forearm_of(self.armature)
 
     def _build_meshes(self, name):
         model = self.model
@@ -223,6 +229,8 @@ class HandScene:
         self.skin_material = rmat.setup_hand_materials(self.meshes, self.model,
                                                        alpha=self.alpha, name=self.name,
                                                        pack=False)
+        if self._rig_forearm is not None:
+            self.forearm = RigForearm(self.armature, self.model)
         self.set_params(theta=None if self.pose_aa is not None else self.theta,
                         pose_aa=self.pose_aa, beta=self.beta, alpha=self.alpha,
                         root_rotation=self.root_rotation)

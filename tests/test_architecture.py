@@ -300,11 +300,10 @@ def test_blender_side_has_no_bpy_free_function():
 
 # --------------------------------------------------------------------------- function size
 MAX_FUNCTION_LINES = 100
-#: Functions allowed over the limit (module.qualified name): these two are being split in other
-#: branches; this list is emptied once those land.
+#: Functions allowed over the limit (module.qualified name): this one is being split in another
+#: branch; the list is emptied once that lands.
 LONG_FUNCTIONS_ALLOWED = {
     "nimble_addon.build.appearance.builder.build_appearance",
-    "rig.hand._build",
 }
 
 
