@@ -22,11 +22,13 @@ import numpy as np
 
 from ..nimble_addon import forearm as core
 from ..nimble_addon.colour import srgb_to_linear
+from ..nimble_addon.pass_index import FOREARM_MATERIAL, TISSUE_INDEX
 from ..rig import forearm as rig_forearm
 from ..rig.models import get_model
+from .material import find_skin_material
 
-FOREARM_OBJECT_INDEX = rig_forearm.OBJECT_PASS_INDEX
-FOREARM_PASS_INDEX = 210
+FOREARM_OBJECT_INDEX = TISSUE_INDEX["forearm"]
+FOREARM_PASS_INDEX = FOREARM_MATERIAL
 STUMP_GROUP = "NIMBLE stump"
 FADE_ATTR = rig_forearm.FADE_ATTR
 COLOUR_ATTR = rig_forearm.COLOUR_ATTR
@@ -257,8 +259,6 @@ def _rig_layout(arm, obj, model):
 def texture_rig_forearm(obj, skin_obj, model, arm):
     """``rig.forearm``'s material hook: the skin-continuing material (a copy of the hand's PCA
     skin, sharing its images) and the wrist colour for the hand's α."""
-    from .material import find_skin_material
-
     skin_mat = find_skin_material(skin_obj)
     if skin_mat is None:
         return
@@ -272,8 +272,6 @@ def texture_rig_forearm(obj, skin_obj, model, arm):
 def refresh_rig_forearm(arm):
     """After a rig hand's skin material was rebuilt: its subsurface fades at the seam again
     and the forearm's wrist colour follows the hand's α."""
-    from .material import find_skin_material
-
     skin_mat = find_skin_material(rig_forearm.skin_of(arm))
     if skin_mat is not None and rig_forearm.forearm_of(arm) is not None:
         damp_seam_subsurface(skin_mat)
@@ -300,7 +298,6 @@ class RigForearm:
         self.layout = _rig_layout(arm, self.obj, model)
         skin = rig_forearm.skin_of(arm)
         self.mask = None if skin is None else skin.modifiers.get(rig_forearm.STUMP_MODIFIER)
-        from .material import find_skin_material
 
         skin_mat = find_skin_material(skin)
         if skin_mat is not None:  # (a rebuilt skin material loses the damping)

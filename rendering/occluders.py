@@ -9,8 +9,11 @@ import math
 import numpy as np
 
 import bpy
+from mathutils import Vector
+from mathutils.bvhtree import BVHTree
 
-OCCLUDER_INDEX = 9  # below the per-hand stride 10, beside tissues 1-3 and the forearm 4
+from ..nimble_addon.pass_index import OCCLUDER_INDEX
+
 COLLECTION = "NIMBLE Occluders"
 _MAKERS = {
     "cube": lambda: bpy.ops.mesh.primitive_cube_add(size=1.0),
@@ -124,9 +127,6 @@ def place(scene, occluders, keypoints, camera_origin, hand_points):
 
 def blocked(objs, camera_origin, points):
     """(K,) bool: the camera ray to each point hits an occluder before the point."""
-    from mathutils import Vector
-    from mathutils.bvhtree import BVHTree
-
     out = np.zeros(len(points), dtype=bool)
     if not objs:
         return out

@@ -32,15 +32,19 @@ from ..nimble_addon.armature import (
     merged_weights,
 )
 from ..nimble_addon.constants import N_SHAPE_PCA, model_to_blender
+from ..nimble_addon.forward import regress_joints
+from ..nimble_addon.pass_index import TISSUE_INDEX
 from . import pose as pose_mod
 from . import shape as shape_mod
 from . import side as side_mod
 from .mesh_data import make_mesh, vertex_groups
 from .models import get_model
 from .nodes import geometry_group, new_node
+from .plain_materials import SKIN_COLOR
+from .util import tag_hand
 
 TISSUE = "forearm"
-OBJECT_PASS_INDEX = 4
+OBJECT_PASS_INDEX = TISSUE_INDEX["forearm"]
 ARMATURE_MODIFIER = "NIMBLE Armature"
 STUMP_ATTRIBUTE = "nimble_stump"
 STUMP_MODIFIER = "NIMBLE Stump"
@@ -153,8 +157,6 @@ def add_seam_normals(forearm_obj, skin_obj, n_loop):
 # --------------------------------------------------------------------------- building
 def _shaped_rest(model, layout, axes):
     """Blender-space forearm at β = 0 (V, 3) and its β key offsets (20, V, 3)."""
-    from ..nimble_addon.forward import regress_joints
-
     sl = model.tissue_slices
     basis = np.asarray(model.shape_basis[:N_SHAPE_PCA], dtype=np.float64)
     std = np.asarray(model.shape_pm_std[:N_SHAPE_PCA], dtype=np.float64)
@@ -204,8 +206,6 @@ def _mesh(arm, model, layout, uv, co, side):
     fade = me.attributes.new(FADE_ATTR, "FLOAT", "POINT")
     fade.data.foreach_set("value", layout.fade.astype(np.float32))
     colour = me.attributes.new(COLOUR_ATTR, "FLOAT_COLOR", "POINT")
-    from .plain_materials import SKIN_COLOR
-
     colour.data.foreach_set("color", np.tile(np.float32(SKIN_COLOR), layout.n_vertices))
     return me
 
@@ -293,8 +293,6 @@ def set_forearm(arm, length_mm):
         return current
     remove_forearm(arm)
     obj = build_forearm(arm, length) if length else None
-    from .util import tag_hand
-
     tag_hand(arm, meshes=True)
     return obj
 

@@ -11,6 +11,7 @@ from ..nimble_addon.parameters import one_hand_vector
 from . import pose as pose_mod
 from . import shape as shape_mod
 from .collision import MODIFIER_NAME as COLLISION_MODIFIER
+from .forearm import forearm_of
 from .models import get_model
 from .util import hand_meshes, tag_hand
 
@@ -40,8 +41,6 @@ def on_shape_changed(arm):
 
 
 def on_correctives_changed(arm):
-    from .forearm import forearm_of
-
     mute = not arm.nimble.use_correctives
     for obj in [*hand_meshes(arm).values(), forearm_of(arm)]:
         if obj is None:
