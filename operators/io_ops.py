@@ -1,10 +1,18 @@
 """Export to engines (glTF / FBX), and pose / animation files in and out."""
 
+import shutil
+
+import numpy as np
+
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
+from ..rig import pose_library as lib
+from ..rig.export import export_hand
+from ..rig.forearm import forearm_of
 from ..rig.util import active_hand as _active_hand
 from .hand_ops import _HandOperator
+from .progress import Progress
 
 _FORMAT_ITEMS = (
     ("GLTF", "glTF 2.0", "glTF binary (.glb) or separate (.gltf)"),
@@ -31,6 +39,9 @@ class NIMBLE_OT_export(_HandOperator, bpy.types.Operator):
     correctives: EnumProperty(name="Correctives", items=_CORRECTIVE_ITEMS, default="KEYS")
     include_muscles: BoolProperty(name="Muscles", default=False)
     include_bones: BoolProperty(name="Bones", default=False)
+    include_forearm: BoolProperty(name="Forearm", description="The hand's forearm (if it has "
+                                  "one), its own mesh; the skin's stump is left out",
+                                  default=True)
     frame_start: IntProperty(name="Start", description="First frame (-1: the scene's)",
                              default=-1)
     frame_end: IntProperty(name="End", description="Last frame (-1: the scene's)", default=-1)
@@ -43,14 +54,11 @@ class NIMBLE_OT_export(_HandOperator, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        import numpy as np
-
-        from ..rig.export import export_hand
-        from .progress import Progress
-
         arm = _active_hand(context)
         tissues = ["skin"] + (["muscle"] if self.include_muscles else []) \
             + (["bone"] if self.include_bones else [])
+        if self.include_forearm and forearm_of(arm) is not None:
+            tissues.append("forearm")
         scene = context.scene
         start = scene.frame_start if self.frame_start < 0 else self.frame_start
         end = scene.frame_end if self.frame_end < 0 else self.frame_end
@@ -96,8 +104,6 @@ class NIMBLE_OT_pose_library(_HandOperator, bpy.types.Operator):
         return self.execute(context)
 
     def execute(self, context):
-        from ..rig import pose_library as lib
-
         arm = _active_hand(context)
         try:
             if self.action == "SAVE":
@@ -131,8 +137,6 @@ class NIMBLE_OT_import_poses(_HandOperator, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        from ..rig import pose_library as lib
-
         try:
             if self.to_library:
                 path = lib.import_to_library(self.filepath)
@@ -163,10 +167,6 @@ class NIMBLE_OT_export_poses(_HandOperator, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        import shutil
-
-        from ..rig import pose_library as lib
-
         try:
             if self.library_pose:
                 src = lib.pose_path(self.library_pose)

@@ -3,13 +3,15 @@ the .blend). The update callbacks call ``rig.params`` (pose, shape, measurements
 collision) and ``rendering`` (the skin material for α, the cloth for wrinkles)."""
 
 import bpy
-from bpy.props import BoolProperty, FloatVectorProperty, StringProperty
+from bpy.props import BoolProperty, FloatProperty, FloatVectorProperty, StringProperty
 
 from ..nimble_addon.constants import N_APPEARANCE_PCA, N_POSE_PCA, N_SHAPE_PCA
 from ..nimble_addon.pose_controls import N_CONTROLS, VALUE_MAX, VALUE_MIN
+from ..rendering import forearm as forearm_looks
 from ..rendering import material as skin_material
 from ..rendering import hair, wrinkles
-from ..rig import params
+from ..rig import appearance_controls, forearm, ik, params
+from ..rig.appearance_controls import sync_from_alpha
 from ..rig.util import tag_hand
 
 
@@ -27,10 +29,9 @@ def _alpha(self, context):
         return
     try:
         skin_material.on_alpha_changed(arm)
+        forearm_looks.update_rig_forearm_colour(arm)
     except Exception as exc:  # noqa: BLE001 - an update callback must not raise
         print(f"NIMBLE: {arm.name}: could not update the skin material: {exc}")
-    from ..rig.appearance_controls import sync_from_alpha
-
     sync_from_alpha(arm)
     tag_hand(arm)
 
@@ -61,19 +62,19 @@ def _hair(self, context):
     tag_hand(arm)
 
 
+def _forearm(self, context):
+    forearm.on_forearm_changed(self.id_data)
+
+
 def _semantic(self, context):
     params.on_semantic_changed(self.id_data)
 
 
 def _appearance_controls(self, context):
-    from ..rig import appearance_controls
-
     appearance_controls.on_controls_changed(self.id_data)
 
 
 def _ik(self, context):
-    from ..rig import ik
-
     ik.on_ik_changed(self.id_data)
 
 
@@ -155,6 +156,13 @@ class NimbleHandProperties(bpy.types.PropertyGroup):
         name="In Viewport",
         description="Also apply skin collision in the viewport (slower interaction)",
         default=False, update=_collision,
+    )
+    forearm_mm: FloatProperty(
+        name="Forearm (mm)",
+        description="Forearm grown from the wrist: its reach past the wrist joint (0 = none, "
+        "else at least 20 mm); skin only, rigid with the carpal bone past the wrist",
+        default=0.0, min=0.0, max=1000.0, soft_max=400.0, step=100, precision=0,
+        update=_forearm,
     )
     use_wrinkles: BoolProperty(
         name="Wrinkles",

@@ -28,10 +28,12 @@ What is added (all named here, nothing else is touched):
 import numpy as np
 
 import bpy
+from mathutils.bvhtree import BVHTree
 
 from ..nimble_addon import MUSCLE_GROUP_NAMES
 from ..nimble_addon import wrinkle_weights as ww
 from ..nimble_addon.constants import BONE_HEAD_JOINT, BONE_TAIL_JOINT, blender_to_model
+from ..rig.forearm import keep_stump_last
 from ..rig.side import axes, bone_names
 from ..rig.util import hand_meshes
 from .wrinkle_nodes import (
@@ -372,6 +374,7 @@ def enable_wrinkles(arm, pin_weights=None, frame_start=None, frame_end=None,
     pc = mod.point_cache
     pc.frame_start = int(scene.frame_start if frame_start is None else frame_start)
     pc.frame_end = int(scene.frame_end if frame_end is None else frame_end)
+    keep_stump_last(skin)  # the forearm's stump faces go after the cloth (same vertices)
     skin.update_tag()
     return mod
 
@@ -451,8 +454,6 @@ def evaluated_co(obj, depsgraph=None):
 
 def surface_distances(points, surface_co, faces):
     """(M,) distances from points to the triangle surface (surface_co, faces), same units."""
-    from mathutils.bvhtree import BVHTree
-
     tree = BVHTree.FromPolygons(np.asarray(surface_co).tolist(), np.asarray(faces).tolist())
     return np.array([tree.find_nearest(p)[3] for p in np.asarray(points)], dtype=np.float64)
 

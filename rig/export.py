@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+import bmesh
 import bpy
 
 from ..nimble_addon.armature import (
@@ -32,6 +33,9 @@ from ..nimble_addon.armature import (
 from ..nimble_addon.constants import N_BONES
 from ..nimble_addon.rotations import aa_to_matrix, quat_continuity
 from . import pose as pose_mod
+from . import side as side_mod
+from .actions import ensure_action, fcurve_new
+from .forearm import STUMP_ATTRIBUTE, forearm_of
 from .util import hand_meshes
 
 FORMATS = ("GLTF", "FBX")
@@ -57,8 +61,6 @@ def sample_animation(arm, frames, progress=None):
     continuous per bone) on ``frames``. Restores the current frame."""
     scene = bpy.context.scene
     current = scene.frame_current, scene.frame_subframe
-    from . import side as side_mod
-
     orient = pose_mod.bone_orientations(arm)
     axes = side_mod.axes(arm)
     aas, quats = [], []
@@ -82,8 +84,6 @@ def sample_animation(arm, frames, progress=None):
 def _key_curves(id_block, path, values_by_index, frames, name, interpolation="LINEAR"):
     """Key ``path[index]`` of ``id_block`` at ``frames`` with the (F,) value arrays in
     ``values_by_index`` ({index: values}); index None for a scalar property."""
-    from .actions import ensure_action, fcurve_new
-
     action = ensure_action(id_block, name)
     for index, values in values_by_index.items():
         fc = fcurve_new(id_block, action, path, 0 if index is None else index,
@@ -107,6 +107,8 @@ def build_export_copy(arm, tissues=("skin",), frames=(1,), correctives="KEYS", p
     if correctives not in CORRECTIVE_MODES:
         raise ValueError(f"correctives: expected one of {CORRECTIVE_MODES}, got {correctives!r}")
     meshes = hand_meshes(arm)
+    if forearm_of(arm) is not None:
+        meshes["forearm"] = forearm_of(arm)
     missing = [t for t in tissues if t not in meshes]
     if missing:
         raise ValueError(f"tissues: {arm.name!r} has no {', '.join(missing)}")
@@ -125,8 +127,6 @@ def build_export_copy(arm, tissues=("skin",), frames=(1,), correctives="KEYS", p
             pb.rotation_mode = "QUATERNION"
             for c in list(pb.constraints):
                 pb.constraints.remove(c)
-        from . import side as side_mod
-
         for b, name in enumerate(side_mod.bone_names(arm)):
             path = f'pose.bones["{name}"].rotation_quaternion'
             _key_curves(arm_copy, path, {i: quats[:, b, i] for i in range(4)}, frames,
@@ -134,15 +134,45 @@ def build_export_copy(arm, tissues=("skin",), frames=(1,), correctives="KEYS", p
         copies = {}
         feats = np.array([corrective_features(a) for a in aas])  # (F, 171)
         for tissue in tissues:
+            # with the forearm, the skin's stump (its faces hidden in the rig) is left out
+            drop = _stump_vertices(meshes[tissue]) if tissue == "skin" and \
+                "forearm" in tissues else None
             copies[tissue] = _mesh_copy(arm, meshes[tissue], arm_copy, collection, frames,
-                                        feats, correctives)
+                                        feats, correctives, drop)
     except BaseException:
         remove_export_copy(collection)
         raise
     return collection, arm_copy, copies
 
 
-def _mesh_copy(arm, obj, arm_copy, collection, frames, feats, correctives):
+def _stump_vertices(skin):
+    """(n,) bool: the skin vertices only the stump's faces use (None without a stump)."""
+    attr = skin.data.attributes.get(STUMP_ATTRIBUTE)
+    if attr is None:
+        return None
+    me = skin.data
+    stump = np.empty(len(me.polygons), dtype=bool)
+    attr.data.foreach_get("value", stump)
+    faces = np.empty(3 * len(me.polygons), dtype=np.int32)
+    me.polygons.foreach_get("vertices", faces)
+    faces = faces.reshape(-1, 3)
+    used = np.zeros(len(me.vertices), dtype=bool)
+    used[faces[~stump].ravel()] = True
+    drop = np.zeros(len(me.vertices), dtype=bool)
+    drop[faces[stump].ravel()] = True
+    return drop & ~used
+
+
+def _delete_vertices(me, drop):
+    bm = bmesh.new()
+    bm.from_mesh(me)
+    bm.verts.ensure_lookup_table()
+    bmesh.ops.delete(bm, geom=[bm.verts[i] for i in np.flatnonzero(drop)], context="VERTS")
+    bm.to_mesh(me)
+    bm.free()
+
+
+def _mesh_copy(arm, obj, arm_copy, collection, frames, feats, correctives, drop=None):
     basis, offsets = _key_offsets(obj)
     co = basis.copy()
     beta_keys = {}
@@ -164,6 +194,9 @@ def _mesh_copy(arm, obj, arm_copy, collection, frames, feats, correctives):
         copy.modifiers.remove(m)
     me.vertices.foreach_set("co", co.astype(np.float32).ravel())
     me.update()
+    if drop is not None and drop.any():
+        _delete_vertices(me, drop)
+        co, offsets = co[~drop], {k: v[~drop] for k, v in offsets.items()}
     copy.parent = arm_copy
     copy.matrix_parent_inverse = obj.matrix_parent_inverse.copy()
     mod = copy.modifiers.new("Armature", "ARMATURE")
@@ -235,7 +268,9 @@ def animation_frames(arm, scene=None):
 def export_hand(arm, filepath, fmt="GLTF", tissues=("skin",), frames=None, correctives="KEYS",
                 progress=None):
     """Write ``arm`` (β baked, animation on ``frames``, default the scene range) to
-    ``filepath`` as glTF (.glb / .gltf) or FBX. ``progress(done, total, what)`` is called
+    ``filepath`` as glTF (.glb / .gltf) or FBX. tissues: of "skin", "muscle", "bone" and
+    "forearm" (its own mesh, skinned to the same armature; the skin then leaves its stump
+    out). ``progress(done, total, what)`` is called
     while sampling and exporting. Returns {"seconds", "frames", "path"}."""
     fmt = str(fmt).upper()
     if fmt not in FORMATS:

@@ -25,8 +25,11 @@ def active_hand(context):
 
 
 def hand_meshes(arm):
-    """{tissue: mesh object} for a hand armature (its children with a ``nimble_tissue``)."""
-    return {c["nimble_tissue"]: c for c in arm.children if "nimble_tissue" in c}
+    """{tissue: mesh object} of a hand armature's model tissues (its children with a
+    ``nimble_tissue`` of bone, muscle or skin; the forearm, skin grown past the model's
+    wrist, is ``rig.forearm.forearm_of``)."""
+    return {c["nimble_tissue"]: c for c in arm.children
+            if c.get("nimble_tissue") in ("bone", "muscle", "skin")}
 
 
 def find_hands(scene):
@@ -55,7 +58,7 @@ def _mode_set(mode):
     """``bpy.ops.object.mode_set`` without the Python wrapper's two view-layer updates per
     call (each re-evaluates the whole scene; a β change would pay four of them)."""
     try:
-        from _bpy import ops as _ops
+        from _bpy import ops as _ops  # deferred: Blender's private module; bpy.ops if absent
 
         return _ops.call("object.mode_set", {"mode": mode})
     except (ImportError, AttributeError):
