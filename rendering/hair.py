@@ -15,6 +15,7 @@ import numpy as np
 
 from ..nimble_addon import hair as core
 from ..nimble_addon.constants import MM_TO_BLENDER
+from ..rig.models import get_model
 from ..rig.util import hand_meshes
 
 HAIR_GROUP = "nimble_hair"
@@ -149,8 +150,6 @@ def remove_hair(skin):
 
 def set_hair(armature, on):
     """The ``nimble.hair`` toggle of a rig hand: add or remove its skin's hair."""
-    from ..rig.models import get_model
-
     skin = hand_meshes(armature).get("skin")
     if skin is None:
         return
