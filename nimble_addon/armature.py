@@ -22,8 +22,9 @@ from .constants import (
     N_BONES,
     N_JOINTS,
     N_SHAPE_PCA,
+    model_to_blender,
 )
-from .mesh import connected_components
+from .mesh import connected_components, outward_faces
 from .rotations import aa_to_matrix, matrix_to_quat, quat_to_matrix
 
 C = MODEL_TO_BLENDER_ROTATION
@@ -36,6 +37,32 @@ CORRECTIVE_TOLERANCE_MM = 1e-3
 #: an off-diagonal one in [-1, 1] (k = 9 (b - 1) + 3 a + c).
 FEATURE_BOUND = np.array([2.0 if a == c else 1.0 for _ in range(19) for a in range(3)
                           for c in range(3)])
+
+
+def mean_shape(model, tissue):
+    """(n, 3) model mm: the tissue's vertices at β = 0 (the mean shape)."""
+    sl = model.tissue_slices[tissue]
+    basis = np.asarray(model.shape_basis[:N_SHAPE_PCA], dtype=np.float64)
+    mean = np.asarray(model.shape_pm_mean[:N_SHAPE_PCA], dtype=np.float64)
+    return np.asarray(model.vert, dtype=np.float64)[sl] + (mean @ basis).reshape(-1, 3)[sl]
+
+
+def corner_uv(model, flipped):
+    """(F, 3, 2) the skin's UVs per face corner, reversed with the faces ``flipped`` (F,) bool;
+    None when the model has no UVs for these faces."""
+    if model.skin_uv is None or model.skin_uv_f is None or len(model.skin_uv_f) != len(flipped):
+        return None
+    uv_f = np.asarray(model.skin_uv_f, dtype=np.int64).copy()
+    uv_f[flipped] = uv_f[flipped][:, ::-1]
+    return np.asarray(model.skin_uv, dtype=np.float32)[uv_f]
+
+
+def skin_faces(model, axes=None):
+    """The skin's faces as the rig builds them for the side ``axes`` (model -> Blender
+    rotation): (faces (F, 3) wound outward at the mean shape, corner UVs (F, 3, 2) or None)."""
+    co = model_to_blender(mean_shape(model, "skin"), axes=axes)
+    faces, flipped = outward_faces(co, model.faces("skin"))
+    return faces, corner_uv(model, flipped)
 
 
 def merged_weights(all_sw):

@@ -61,6 +61,15 @@ def outward_faces(co, faces):
     return out, flipped
 
 
+def face_keys(faces, n):
+    """(F,) int64: one number per face (F, k) of a mesh of n vertices, equal for two faces
+    only when they have the same corners in the same order (n ** k must fit in int64)."""
+    keys = np.zeros(len(faces), dtype=np.int64)
+    for col in np.asarray(faces, dtype=np.int64).T:
+        keys = keys * n + col
+    return keys
+
+
 def planar_uv(points):
     """A planar UV projection (N, 2) of points (N, 3) onto their two widest axes (for models
     without UVs, e.g. the toy model)."""

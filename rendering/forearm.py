@@ -24,6 +24,7 @@ from ..nimble_addon import forearm as core
 from ..nimble_addon.colour import srgb_to_linear
 from ..rig import forearm as rig_forearm
 from ..rig.models import get_model
+from ..rig.side import axes as side_axes
 
 FOREARM_OBJECT_INDEX = rig_forearm.OBJECT_PASS_INDEX
 FOREARM_PASS_INDEX = 210
@@ -299,7 +300,7 @@ class RigForearm:
         self.obj = rig_forearm.forearm_of(arm)
         self.layout = _rig_layout(arm, self.obj, model)
         skin = rig_forearm.skin_of(arm)
-        self.mask = None if skin is None else skin.modifiers.get(rig_forearm.STUMP_MODIFIER)
+        self.skin = skin
         from .material import find_skin_material
 
         skin_mat = find_skin_material(skin)
@@ -310,9 +311,15 @@ class RigForearm:
         set_forearm_colour(self.obj.data, self.model, self.layout, alpha)
 
     def set_visible(self, visible):
+        """Show or hide the forearm; the skin's stump faces go out or back in with it (views
+        without the forearm show the closed hand)."""
         self.obj.hide_render = self.obj.hide_viewport = not visible
-        if self.mask is not None:
-            self.mask.show_render = self.mask.show_viewport = bool(visible)
+        if self.skin is None:
+            return
+        if visible:
+            rig_forearm.hide_stump(self.skin.data, self.layout)
+        else:
+            rig_forearm.show_stump(self.skin.data, self.model, side_axes(self.arm))
 
     def update(self, out, beta):
         """Nothing to do: the rig's shape keys and bones pose the forearm."""

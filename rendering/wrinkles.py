@@ -32,7 +32,6 @@ import bpy
 from ..nimble_addon import MUSCLE_GROUP_NAMES
 from ..nimble_addon import wrinkle_weights as ww
 from ..nimble_addon.constants import BONE_HEAD_JOINT, BONE_TAIL_JOINT, blender_to_model
-from ..rig.forearm import keep_stump_last
 from ..rig.side import axes, bone_names
 from ..rig.util import hand_meshes
 from .wrinkle_nodes import (
@@ -373,7 +372,6 @@ def enable_wrinkles(arm, pin_weights=None, frame_start=None, frame_end=None,
     pc = mod.point_cache
     pc.frame_start = int(scene.frame_start if frame_start is None else frame_start)
     pc.frame_end = int(scene.frame_end if frame_end is None else frame_end)
-    keep_stump_last(skin)  # the forearm's stump faces go after the cloth (same vertices)
     skin.update_tag()
     return mod
 

@@ -32,7 +32,9 @@ from ..nimble_addon.armature import (
 from ..nimble_addon.constants import N_BONES
 from ..nimble_addon.rotations import aa_to_matrix, quat_continuity
 from . import pose as pose_mod
-from .forearm import STUMP_ATTRIBUTE, forearm_of
+from . import forearm as forearm_mod
+from .forearm import forearm_of
+from .models import get_model
 from .util import hand_meshes
 
 FORMATS = ("GLTF", "FBX")
@@ -137,33 +139,19 @@ def build_export_copy(arm, tissues=("skin",), frames=(1,), correctives="KEYS", p
         copies = {}
         feats = np.array([corrective_features(a) for a in aas])  # (F, 171)
         for tissue in tissues:
-            # with the forearm, the skin's stump (its faces hidden in the rig) is left out
-            drop = _stump_vertices(meshes[tissue]) if tissue == "skin" and \
-                "forearm" in tissues else None
+            # with the forearm, the skin's stump (its faces are out while the hand has a
+            # forearm) is left out; without it, the skin's copy gets its stump faces back
+            drop = stump = None
+            if tissue == "skin" and forearm_mod.stump_hidden(meshes[tissue].data):
+                stump = get_model(arm.nimble.model_path), side_mod.axes(arm)
+                if "forearm" in tissues:
+                    drop, stump = forearm_mod.stump_vertices(meshes[tissue].data, *stump), None
             copies[tissue] = _mesh_copy(arm, meshes[tissue], arm_copy, collection, frames,
-                                        feats, correctives, drop)
+                                        feats, correctives, drop, stump)
     except BaseException:
         remove_export_copy(collection)
         raise
     return collection, arm_copy, copies
-
-
-def _stump_vertices(skin):
-    """(n,) bool: the skin vertices only the stump's faces use (None without a stump)."""
-    attr = skin.data.attributes.get(STUMP_ATTRIBUTE)
-    if attr is None:
-        return None
-    me = skin.data
-    stump = np.empty(len(me.polygons), dtype=bool)
-    attr.data.foreach_get("value", stump)
-    faces = np.empty(3 * len(me.polygons), dtype=np.int32)
-    me.polygons.foreach_get("vertices", faces)
-    faces = faces.reshape(-1, 3)
-    used = np.zeros(len(me.vertices), dtype=bool)
-    used[faces[~stump].ravel()] = True
-    drop = np.zeros(len(me.vertices), dtype=bool)
-    drop[faces[stump].ravel()] = True
-    return drop & ~used
 
 
 def _delete_vertices(me, drop):
@@ -177,7 +165,10 @@ def _delete_vertices(me, drop):
     bm.free()
 
 
-def _mesh_copy(arm, obj, arm_copy, collection, frames, feats, correctives, drop=None):
+def _mesh_copy(arm, obj, arm_copy, collection, frames, feats, correctives, drop=None,
+               stump=None):
+    """The plain, skinned copy of ``obj``; ``drop`` (n,) bool: vertices left out; ``stump``:
+    (model, side axes) to give a skin copy its stump faces back."""
     basis, offsets = _key_offsets(obj)
     co = basis.copy()
     beta_keys = {}
@@ -199,6 +190,8 @@ def _mesh_copy(arm, obj, arm_copy, collection, frames, feats, correctives, drop=
         copy.modifiers.remove(m)
     me.vertices.foreach_set("co", co.astype(np.float32).ravel())
     me.update()
+    if stump is not None:
+        forearm_mod.show_stump(me, *stump)
     if drop is not None and drop.any():
         _delete_vertices(me, drop)
         co, offsets = co[~drop], {k: v[~drop] for k, v in offsets.items()}

@@ -8,11 +8,10 @@
   the wrist loop's columns scaled by ``seam_blend``; the vertex groups blend the loop's
   skinning weights into the carpal's the same way. An Armature modifier does the rest, so
   the evaluated forearm equals ``forearm_from_forward``: ring 0 is the posed skin loop.
-- The skin's stump (the vertices past the cut) loses its faces in the render and the
-  viewport: a face attribute ``STUMP_ATTRIBUTE`` and a Geometry Nodes modifier
-  ``STUMP_MODIFIER`` at the end of the skin's stack that deletes those faces and their edges
-  but keeps every vertex, so the skin's vertex indices (shape keys, cloth, measurements) do
-  not change.
+- The skin's stump (the vertices past the cut) loses its faces, and the edges only they use,
+  in the mesh data itself (``hide_stump``; ``show_stump`` puts them back in a new hand's
+  order): every vertex stays, so vertex indices, shape keys, vertex groups, the cloth's rest
+  key and measurements do not change, and nothing is evaluated per update for it.
 - ``obj["nimble_tissue"] = "forearm"``, object pass index ``OBJECT_PASS_INDEX``; its material
   comes from ``FOREARM_MATERIAL_HOOKS`` (``rendering.forearm`` registers the skin-continuing
   material there; the rig never imports rendering), else the skin's plain material.
@@ -30,21 +29,21 @@ from ..nimble_addon.armature import (
     feature_coefficients,
     feature_expression,
     merged_weights,
+    skin_faces,
 )
 from ..nimble_addon.constants import N_SHAPE_PCA, model_to_blender
+from ..nimble_addon.mesh import face_keys
 from . import pose as pose_mod
 from . import shape as shape_mod
 from . import side as side_mod
 from .mesh_data import make_mesh, vertex_groups
 from .models import get_model
-from .nodes import geometry_group, new_node
 
 TISSUE = "forearm"
 OBJECT_PASS_INDEX = 4
 ARMATURE_MODIFIER = "NIMBLE Armature"
-STUMP_ATTRIBUTE = "nimble_stump"
-STUMP_MODIFIER = "NIMBLE Stump"
-STUMP_GROUP_NAME = "NIMBLE Hide Stump"
+#: mesh property of a skin whose stump faces are taken out: how many
+STUMP_PROP = "nimble_stump_faces"
 SEAM_MODIFIER = "NIMBLE Seam Normals"
 SEAM_GROUP = "NIMBLE seam"
 FADE_ATTR = "nimble_forearm_fade"
@@ -64,32 +63,117 @@ def skin_of(arm):
 
 
 # --------------------------------------------------------------------------- the stump
-def stump_node_group():
-    """The shared group that deletes the faces (and edges) marked ``STUMP_ATTRIBUTE``."""
-    ng = bpy.data.node_groups.get(STUMP_GROUP_NAME)
-    if ng is not None:
-        return ng
-    ng, gin, gout = geometry_group(STUMP_GROUP_NAME)
-    links = ng.links
-    attr = new_node(ng, "GeometryNodeInputNamedAttribute", "stump faces", (-300, -150),
-                    data_type="BOOLEAN")
-    attr.inputs["Name"].default_value = STUMP_ATTRIBUTE
-    delete = new_node(ng, "GeometryNodeDeleteGeometry", "delete stump", (0, 0), domain="FACE",
-                      mode="EDGE_FACE")
-    links.new(gin.outputs["Geometry"], delete.inputs["Geometry"])
-    links.new(attr.outputs["Attribute"], delete.inputs["Selection"])
-    links.new(delete.outputs["Geometry"], gout.inputs["Geometry"])
-    return ng
+def _mesh_faces(me):
+    """(F, 3) the triangle mesh's faces."""
+    loops = np.empty(len(me.loops), dtype=np.int32)
+    me.loops.foreach_get("vertex_index", loops)
+    return loops.reshape(-1, 3)
 
 
-def keep_stump_last(skin):
-    """Move the stump modifier to the end of the skin's stack (after cloth and the rest)."""
-    mod = skin.modifiers.get(STUMP_MODIFIER)
-    if mod is None:
-        return
-    index = list(skin.modifiers).index(mod)
-    if index != len(skin.modifiers) - 1:
-        skin.modifiers.move(index, len(skin.modifiers) - 1)
+def stump_hidden(me):
+    """Whether the skin mesh ``me`` has its stump's faces taken out."""
+    return bool(me.get(STUMP_PROP, 0))
+
+
+def hide_stump(me, layout):
+    """Take the stump's faces (a vertex in ``layout.hidden``) and the edges only they use out of
+    the skin mesh ``me``. Every vertex stays, so vertex indices, shape keys, vertex groups
+    and point attributes do not change (bmesh keeps the shape-key layers). Returns the number
+    of faces taken out (0 when they are out already)."""
+    if stump_hidden(me):
+        return 0
+    stump = np.flatnonzero(layout.hidden[_mesh_faces(me)].any(axis=1))
+    if not len(stump):
+        return 0
+    import bmesh
+
+    bm = bmesh.new()
+    try:
+        bm.from_mesh(me)
+        bm.faces.ensure_lookup_table()
+        doomed = [bm.faces[i] for i in stump.tolist()]
+        edges = {e for f in doomed for e in f.edges}
+        for f in doomed:
+            bm.faces.remove(f)
+        for e in edges:
+            if not e.link_faces:
+                bm.edges.remove(e)  # (the vertices stay)
+        bm.to_mesh(me)
+    finally:
+        bm.free()
+    me[STUMP_PROP] = len(stump)
+    me.update()
+    return len(stump)
+
+
+def stump_vertices(me, model, axes):
+    """(n,) bool: the vertices of the skin mesh ``me`` that only its stump's faces use (all
+    False while they are in)."""
+    faces, _ = skin_faces(model, axes)
+    out = np.zeros(len(me.vertices), dtype=bool)
+    out[faces.ravel()] = True
+    out[_mesh_faces(me).ravel()] = False
+    return out
+
+
+def show_stump(me, model, axes):
+    """Give the skin mesh ``me`` its stump's faces back: afterwards its faces, their corners'
+    UVs and its edges are those of a new hand's skin of the side ``axes``, in the same order.
+    Returns the number of faces put back."""
+    if not stump_hidden(me):
+        return 0
+    import bmesh
+
+    faces, uv = skin_faces(model, axes)
+    n = len(me.vertices)
+    want = face_keys(faces, n)
+    have = face_keys(_mesh_faces(me), n)
+    order = np.argsort(want)
+    pos = np.clip(np.searchsorted(want[order], have), 0, len(want) - 1)
+    found = want[order][pos] == have
+    have_index = np.where(found, order[pos], len(want))  # faces not in the model go last
+    missing = np.setdiff1d(np.arange(len(want)), have_index[found])
+    # a new hand's edge order: the one Blender gives the same faces
+    tmp = make_mesh("nimble stump edges", np.zeros((n, 3)), faces)
+    fresh_edges = np.empty(2 * len(tmp.edges), dtype=np.int64)
+    tmp.edges.foreach_get("vertices", fresh_edges)
+    bpy.data.meshes.remove(tmp)
+    fresh_edges = fresh_edges.reshape(-1, 2)
+    edge_want = face_keys(np.sort(fresh_edges, axis=1), n)
+    edge_order = np.argsort(edge_want)
+    bm = bmesh.new()
+    try:
+        bm.from_mesh(me)
+        bm.verts.ensure_lookup_table()
+        layer = bm.loops.layers.uv.get("UVMap") or bm.loops.layers.uv.active
+        smooth = next((f.smooth for f in bm.faces), True)
+        for i in missing.tolist():
+            f = bm.faces.new([bm.verts[j] for j in faces[i].tolist()])
+            f.smooth = smooth
+            if layer is not None and uv is not None:
+                for loop, t in zip(f.loops, uv[i].tolist()):
+                    loop[layer].uv = t
+        face_rank = np.concatenate([have_index, missing])
+        bm.faces.index_update()
+        bm.faces.sort(key=lambda f: face_rank[f.index])
+        bm.edges.index_update()
+        ev = np.array([[e.verts[0].index, e.verts[1].index] for e in bm.edges], dtype=np.int64)
+        ekey = face_keys(np.sort(ev.reshape(-1, 2), axis=1), n)
+        epos = np.clip(np.searchsorted(edge_want[edge_order], ekey), 0, len(edge_want) - 1)
+        edge_rank = np.where(edge_want[edge_order][epos] == ekey, edge_order[epos],
+                             len(edge_want))
+        bm.edges.sort(key=lambda e: edge_rank[e.index])
+        bm.to_mesh(me)
+    finally:
+        bm.free()
+    now = np.empty(2 * len(me.edges), dtype=np.int64)
+    me.edges.foreach_get("vertices", now)
+    if np.array_equal(face_keys(np.sort(now.reshape(-1, 2), axis=1), n), edge_want):
+        # the same edges in the same order; the ones bmesh made may run the other way
+        me.edges.foreach_set("vertices", fresh_edges.astype(np.int32).ravel())
+    del me[STUMP_PROP]
+    me.update()
+    return len(missing)
 
 
 def set_seam_subsurface(skin_me, forearm_me, layout):
@@ -103,30 +187,10 @@ def set_seam_subsurface(skin_me, forearm_me, layout):
         attr.data.foreach_set("value", values.astype(np.float32))
 
 
-def _hide_stump(skin, layout, created=None):
-    me = skin.data
-    faces = np.empty(3 * len(me.polygons), dtype=np.int32)
-    me.polygons.foreach_get("vertices", faces)
-    stump = layout.hidden[faces.reshape(-1, 3)].any(axis=1)
-    attr = me.attributes.get(STUMP_ATTRIBUTE) or me.attributes.new(STUMP_ATTRIBUTE, "BOOLEAN",
-                                                                     "FACE")
-    attr.data.foreach_set("value", stump.tolist())
-    had_group = bpy.data.node_groups.get(STUMP_GROUP_NAME) is not None
-    mod = skin.modifiers.get(STUMP_MODIFIER) or skin.modifiers.new(STUMP_MODIFIER, "NODES")
-    mod.node_group = stump_node_group()
-    if created is not None and not had_group:
-        created.add(mod.node_group)
-    keep_stump_last(skin)
-
-
-def _show_stump(skin):
-    mod = skin.modifiers.get(STUMP_MODIFIER)
-    if mod is not None:
-        skin.modifiers.remove(mod)
-    for name in (STUMP_ATTRIBUTE, SUBSURFACE_ATTR):
-        attr = skin.data.attributes.get(name)
-        if attr is not None:
-            skin.data.attributes.remove(attr)
+def _remove_seam_subsurface(skin):
+    attr = skin.data.attributes.get(SUBSURFACE_ATTR)
+    if attr is not None:
+        skin.data.attributes.remove(attr)
 
 
 def add_seam_normals(forearm_obj, skin_obj, n_loop):
@@ -259,17 +323,19 @@ def build_forearm(arm, length_mm, model=None, created=None):
         hook(obj, skin, model, arm)
     if not len(me.materials) and len(skin.data.materials):
         me.materials.append(skin.data.materials[0])
-    _hide_stump(skin, layout, created)
+    hide_stump(skin.data, layout)
     return obj
 
 
-def remove_forearm(arm):
+def remove_forearm(arm, model=None, keep_stump=False):
     """Remove the hand's forearm (and its mesh and material when nothing else uses them) and
-    show the stump again. Returns whether there was one."""
+    give the skin its stump back (unless ``keep_stump``: a forearm is built again right
+    away). Returns whether there was one."""
     obj = forearm_of(arm)
     skin = skin_of(arm)
-    if skin is not None:
-        _show_stump(skin)
+    if skin is not None and not keep_stump:
+        show_stump(skin.data, model or get_model(arm.nimble.model_path), side_mod.axes(arm))
+        _remove_seam_subsurface(skin)
     if obj is None:
         return False
     me = obj.data
@@ -291,7 +357,7 @@ def set_forearm(arm, length_mm):
     if current is not None and length and \
             abs(float(current.get("nimble_forearm_mm", -1)) - length) < 1e-9:
         return current
-    remove_forearm(arm)
+    remove_forearm(arm, keep_stump=bool(length) and current is not None)
     obj = build_forearm(arm, length) if length else None
     from .util import tag_hand
 

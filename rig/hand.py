@@ -8,6 +8,7 @@ import bpy
 
 from ..nimble_addon.armature import (
     beta_key_name,
+    corner_uv,
     corrective_columns,
     corrective_name,
     feature_coefficients,
@@ -248,13 +249,9 @@ def _tissue_materials(arm, model, tissue, me, faces, flipped, weights, created):
     surf = np.asarray(model.skin_v_surface_mask, dtype=bool)
     sattr = me.attributes.new("nimble_surface", "BOOLEAN", "POINT")
     sattr.data.foreach_set("value", surf.tolist())
-    if model.skin_uv is not None and model.skin_uv_f is not None \
-            and len(model.skin_uv_f) == len(faces):
-        uv = me.uv_layers.new(name="UVMap")
-        uv_f = np.asarray(model.skin_uv_f, dtype=np.int64).copy()
-        uv_f[flipped] = uv_f[flipped][:, ::-1]
-        loops_uv = np.asarray(model.skin_uv, dtype=np.float32)[uv_f]
-        uv.data.foreach_set("uv", loops_uv.ravel())
+    loops_uv = corner_uv(model, flipped)
+    if loops_uv is not None:
+        me.uv_layers.new(name="UVMap").data.foreach_set("uv", loops_uv.ravel())
 
 
 def _shape_keys(arm, obj, tissue, co, tpl, sl):

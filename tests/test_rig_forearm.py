@@ -4,6 +4,8 @@ bones, the seam, reach, no inverted triangle over the wrist's range, removal and
 own pass index outside the hand's mask, left hands, and a saved file reopened in a fresh
 process."""
 
+import importlib
+
 import numpy as np
 import pytest
 
@@ -83,7 +85,7 @@ def test_new_hands_have_a_forearm_outside_the_hand_mask(bpy_clean, addon):
         return sorted(n.image.name for n in m.node_tree.nodes if n.type == "TEX_IMAGE" and n.image)
 
     assert images(mat) == images(skin_mat)  # α updates of the skin's images reach it
-    assert skin.modifiers[-1].name == forearm.STUMP_MODIFIER
+    assert forearm.stump_hidden(skin.data)
     # the renders' subsurface scattering fades out at the seam on both sides (see the core)
     for m in (mat, skin_mat):
         assert m.node_tree.nodes.get("seam subsurface") is not None
@@ -139,15 +141,14 @@ def test_reach_and_removal_keep_the_hand(bpy_clean, addon, model):
     be = np.random.default_rng(2).normal(size=20)
     params.set_hand_params(arm, beta=be)
     skin = rig(addon, "util").hand_meshes(arm)["skin"]
-    n_faces = len(skin.data.polygons)
     arm.nimble.forearm_mm = 0.0
     bpy.context.view_layer.update()
     assert forearm.forearm_of(arm) is None
-    assert forearm.STUMP_MODIFIER not in skin.modifiers
-    assert forearm.STUMP_ATTRIBUTE not in skin.data.attributes
+    assert not forearm.stump_hidden(skin.data)
+    assert forearm.SUBSURFACE_ATTR not in skin.data.attributes
     assert not any(o.name.endswith("forearm") for o in bpy.data.objects)
     ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    assert len(ev.data.polygons) == n_faces  # the stump is back
+    assert len(ev.data.polygons) == len(model.skin_f)  # the stump is back
     for length in (150.0, 120.0):
         arm.nimble.forearm_mm = length
         bpy.context.view_layer.update()
@@ -162,6 +163,88 @@ def test_reach_and_removal_keep_the_hand(bpy_clean, addon, model):
     reach = float(((_evaluated(bpy, obj) - out.joints[0, 0]) @ layout.axis).max())
     print(f"forearm_mm {length}: reach {reach:.2f} mm past the wrist joint")
     assert reach >= length
+
+
+def _skin_state(bpy, skin):
+    """What a skin mesh is made of: faces, edges, corner UVs, the shading, the attributes'
+    names and the values of the user-facing ones, the shape keys, the modifiers."""
+    me = skin.data
+    edges = np.empty(2 * len(me.edges), np.int32)
+    me.edges.foreach_get("vertices", edges)
+    uv = np.empty(2 * len(me.loops), np.float32)
+    me.uv_layers["UVMap"].data.foreach_get("uv", uv)
+    smooth = np.empty(len(me.polygons), bool)
+    me.polygons.foreach_get("use_smooth", smooth)
+    mat = np.empty(len(me.polygons), np.int32)
+    me.polygons.foreach_get("material_index", mat)
+    keys = []
+    for kb in me.shape_keys.key_blocks:
+        co = np.empty(3 * len(me.vertices), np.float32)
+        kb.data.foreach_get("co", co)
+        keys.append(co)
+    attrs = {}
+    for a in me.attributes:
+        if a.name.startswith(".") or a.domain != "POINT" or a.data_type not in ("INT", "BOOLEAN"):
+            continue
+        values = np.empty(len(a.data), bool if a.data_type == "BOOLEAN" else np.int32)
+        a.data.foreach_get("value", values)
+        attrs[a.name] = values
+    return {"faces": _faces(skin), "edges": edges.reshape(-1, 2), "uv": uv, "smooth": smooth,
+            "material": mat, "keys": np.stack(keys),
+            "key names": [kb.name for kb in me.shape_keys.key_blocks],
+            "attributes": sorted((a.name, a.domain, a.data_type) for a in me.attributes
+                                 if not a.name.startswith(".")),
+            "attribute values": attrs, "groups": [g.name for g in skin.vertex_groups],
+            "modifiers": [(m.name, m.type) for m in skin.modifiers]}
+
+
+def _same(a, b):
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, np.ndarray):
+        return a.shape == b.shape and np.array_equal(a, b)
+    return a == b
+
+
+def test_stump_faces_leave_the_skin_mesh_and_come_back(bpy_clean, addon, model):
+    """The stump's faces are out of the skin's mesh data while the hand has a forearm (no
+    modifier does it: the evaluated skin is the mesh), every vertex and key stays, and at
+    forearm_mm = 0 the skin is again exactly a new hand's without a forearm."""
+    bpy = bpy_clean
+    forearm, util = rig(addon, "forearm"), rig(addon, "util")
+    plain = _skin_state(bpy, util.hand_meshes(_new_hand(bpy, addon, forearm_mm=0.0))["skin"])
+    arm = _new_hand(bpy, addon)
+    skin = util.hand_meshes(arm)["skin"]
+    layout = fa_core.cached_layout(model, arm.nimble.forearm_mm)[0]
+    with_forearm = _skin_state(bpy, skin)
+    assert forearm.stump_hidden(skin.data)
+    stump = layout.hidden[plain["faces"]].any(axis=1)
+    assert 0 < stump.sum() < len(stump)
+    assert np.array_equal(with_forearm["faces"], plain["faces"][~stump])  # order kept
+    assert not layout.hidden[with_forearm["faces"]].any()
+    used = np.zeros(len(layout.hidden), bool)
+    used[with_forearm["faces"].ravel()] = True
+    assert not np.isin(with_forearm["edges"], np.flatnonzero(~used)).any()  # no loose edges
+    for k in ("keys", "key names", "groups", "attribute values", "modifiers"):
+        assert _same(with_forearm[k], plain[k]), k
+    # nothing in the modifier stack changes the topology: the evaluated skin is the mesh
+    ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    assert len(ev.data.polygons) == len(skin.data.polygons)
+    assert len(ev.data.vertices) == len(skin.data.vertices)
+    # the render scene's views without the forearm show the closed hand, and back
+    scene_forearm = importlib.import_module(f"{addon.__name__}.rendering.forearm")
+    wrapped = scene_forearm.RigForearm(arm, model)
+    wrapped.set_visible(False)
+    assert _same(_skin_state(bpy, skin)["faces"], plain["faces"])
+    wrapped.set_visible(True)
+    assert _same(_skin_state(bpy, skin), with_forearm)
+    arm.nimble.forearm_mm = 0.0
+    assert not forearm.stump_hidden(skin.data)
+    restored = _skin_state(bpy, skin)
+    different = [k for k in plain if not _same(plain[k], restored[k])]
+    assert not different, different
+    arm.nimble.forearm_mm = 200.0  # and out again
+    assert _same(_skin_state(bpy, skin)["faces"], with_forearm["faces"])
 
 
 def _wrist_rotation(layout, flex_deg, dev_deg, pro_deg):
@@ -231,8 +314,6 @@ def test_left_hand_forearm(bpy_clean, addon, model):
 
 
 def test_render_scene_rig_builder_has_the_forearm(bpy_clean, addon, model):
-    import importlib
-
     scene_mod = importlib.import_module(f"{addon.__name__}.rendering.scene")
     bpy = bpy_clean
     hand = scene_mod.HandScene(bpy.context.scene, tissues=("skin",), builder="rig",
@@ -287,8 +368,8 @@ mm = (co - M[:3, 3]) @ np.linalg.inv(M[:3, :3]).T
 ref = fa.forearm_from_forward(model, layout, model.forward(theta=th, beta=be, root_rotation=ro),
                               be)[0]
 emit({"err": float(np.abs(mm - ref).max()), "forearm_mm": arm.nimble.forearm_mm,
-      "stump": "NIMBLE Stump" in arm.children[0].modifiers or any(
-          "NIMBLE Stump" in c.modifiers for c in arm.children)})
+      "stump out": rf.stump_hidden(rf.skin_of(arm).data),
+      "faces": len(rf.skin_of(arm).data.polygons), "model faces": len(model.skin_f)})
 """
 
 
@@ -296,7 +377,8 @@ def test_saved_file_reopened_in_a_fresh_process(addon_zip, tmp_path):
     blend = tmp_path / "forearm.blend"
     run_fresh_blender(SAVE, zip_path=addon_zip, args=[str(blend)], timeout=400)
     (res,) = run_fresh_blender(REOPEN, zip_path=addon_zip, args=[str(blend)], timeout=400)
-    assert res["forearm_mm"] == 180.0 and res["stump"]
+    assert res["forearm_mm"] == 180.0 and res["stump out"]
+    assert res["faces"] < res["model faces"]
     assert res["err"] < TOL_MM
 
 
@@ -314,8 +396,8 @@ def test_gltf_export_carries_the_forearm(bpy_clean, addon, model, tmp_path):
     bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, 2
     obj = forearm.forearm_of(arm)
     skin = rig(addon, "util").hand_meshes(arm)["skin"]
-    stump = np.empty(len(skin.data.polygons), dtype=bool)
-    skin.data.attributes[forearm.STUMP_ATTRIBUTE].data.foreach_get("value", stump)
+    n_skin = len(skin.data.polygons)  # the stump's faces are out
+    assert n_skin < len(model.skin_f)
     ref = {}
     for f in (1, 2):
         bpy.context.scene.frame_set(f)
@@ -330,7 +412,7 @@ def test_gltf_export_carries_the_forearm(bpy_clean, addon, model, tmp_path):
     bpy.ops.import_scene.gltf(filepath=str(out))
     meshes = {len(o.data.polygons): o for o in bpy.context.scene.objects
               if o.type == "MESH" and o.find_armature()}
-    assert sorted(meshes) == sorted([n_forearm, int((~stump).sum())])
+    assert sorted(meshes) == sorted([n_forearm, n_skin])
     imported = meshes[n_forearm]
     worst = 0.0
     for f in (1, 2):
