@@ -464,10 +464,13 @@ def compare(arm, plain, cloth, region=None):
     meshes = hand_meshes(arm)
     skin = meshes["skin"]
     faces = _faces(skin.data)
-    surf = _surface_mask(skin)
-    if surf is None:
-        surf = np.zeros(len(plain), dtype=bool)
-        surf[faces.ravel()] = True
+    # the surface: vertices in a face (with a forearm the stump's vertices are in none) and,
+    # when the mesh says so, on the outside
+    surf = np.zeros(len(plain), dtype=bool)
+    surf[faces.ravel()] = True
+    outside = _surface_mask(skin)
+    if outside is not None:
+        surf &= outside
     if region is None:
         region = ww.purlicue_region(to_model(rest_skin(arm, skin), arm),
                                     to_model(rest_joints(arm), arm))

@@ -142,8 +142,9 @@ def build_export_copy(arm, tissues=("skin",), frames=(1,), correctives="KEYS", p
             # with the forearm, the skin's stump (its faces are out while the hand has a
             # forearm) is left out; without it, the skin's copy gets its stump faces back
             drop = stump = None
-            if tissue == "skin" and forearm_mod.stump_hidden(meshes[tissue].data):
-                stump = get_model(arm.nimble.model_path), side_mod.axes(arm)
+            model = get_model(arm.nimble.model_path) if tissue == "skin" else None
+            if model is not None and forearm_mod.stump_hidden(meshes[tissue].data, model):
+                stump = model, side_mod.axes(arm)
                 if "forearm" in tissues:
                     drop, stump = forearm_mod.stump_vertices(meshes[tissue].data, *stump), None
             copies[tissue] = _mesh_copy(arm, meshes[tissue], arm_copy, collection, frames,

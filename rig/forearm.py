@@ -42,8 +42,6 @@ from .models import get_model
 TISSUE = "forearm"
 OBJECT_PASS_INDEX = 4
 ARMATURE_MODIFIER = "NIMBLE Armature"
-#: mesh property of a skin whose stump faces are taken out: how many
-STUMP_PROP = "nimble_stump_faces"
 SEAM_MODIFIER = "NIMBLE Seam Normals"
 SEAM_GROUP = "NIMBLE seam"
 FADE_ATTR = "nimble_forearm_fade"
@@ -70,9 +68,10 @@ def _mesh_faces(me):
     return loops.reshape(-1, 3)
 
 
-def stump_hidden(me):
-    """Whether the skin mesh ``me`` has its stump's faces taken out."""
-    return bool(me.get(STUMP_PROP, 0))
+def stump_hidden(me, model):
+    """Whether the skin mesh ``me`` has (some of) its stump's faces taken out: fewer faces than
+    the model's skin."""
+    return len(me.polygons) < len(model.skin_f)
 
 
 def hide_stump(me, layout):
@@ -80,8 +79,6 @@ def hide_stump(me, layout):
     the skin mesh ``me``. Every vertex stays, so vertex indices, shape keys, vertex groups
     and point attributes do not change (bmesh keeps the shape-key layers). Returns the number
     of faces taken out (0 when they are out already)."""
-    if stump_hidden(me):
-        return 0
     stump = np.flatnonzero(layout.hidden[_mesh_faces(me)].any(axis=1))
     if not len(stump):
         return 0
@@ -101,7 +98,6 @@ def hide_stump(me, layout):
         bm.to_mesh(me)
     finally:
         bm.free()
-    me[STUMP_PROP] = len(stump)
     me.update()
     return len(stump)
 
@@ -120,7 +116,7 @@ def show_stump(me, model, axes):
     """Give the skin mesh ``me`` its stump's faces back: afterwards its faces, their corners'
     UVs and its edges are those of a new hand's skin of the side ``axes``, in the same order.
     Returns the number of faces put back."""
-    if not stump_hidden(me):
+    if not stump_hidden(me, model):
         return 0
     import bmesh
 
@@ -171,7 +167,6 @@ def show_stump(me, model, axes):
     if np.array_equal(face_keys(np.sort(now.reshape(-1, 2), axis=1), n), edge_want):
         # the same edges in the same order; the ones bmesh made may run the other way
         me.edges.foreach_set("vertices", fresh_edges.astype(np.int32).ravel())
-    del me[STUMP_PROP]
     me.update()
     return len(missing)
 

@@ -65,7 +65,7 @@ def _new_hand(bpy, addon, **kw):
     return rig(addon, "hand").add_hand(bpy.context, **kw)
 
 
-def test_new_hands_have_a_forearm_outside_the_hand_mask(bpy_clean, addon):
+def test_new_hands_have_a_forearm_outside_the_hand_mask(bpy_clean, addon, model):
     bpy = bpy_clean
     arm = _new_hand(bpy, addon)
     forearm = rig(addon, "forearm")
@@ -85,7 +85,7 @@ def test_new_hands_have_a_forearm_outside_the_hand_mask(bpy_clean, addon):
         return sorted(n.image.name for n in m.node_tree.nodes if n.type == "TEX_IMAGE" and n.image)
 
     assert images(mat) == images(skin_mat)  # α updates of the skin's images reach it
-    assert forearm.stump_hidden(skin.data)
+    assert forearm.stump_hidden(skin.data, model)
     # the renders' subsurface scattering fades out at the seam on both sides (see the core)
     for m in (mat, skin_mat):
         assert m.node_tree.nodes.get("seam subsurface") is not None
@@ -144,7 +144,7 @@ def test_reach_and_removal_keep_the_hand(bpy_clean, addon, model):
     arm.nimble.forearm_mm = 0.0
     bpy.context.view_layer.update()
     assert forearm.forearm_of(arm) is None
-    assert not forearm.stump_hidden(skin.data)
+    assert not forearm.stump_hidden(skin.data, model)
     assert forearm.SUBSURFACE_ATTR not in skin.data.attributes
     assert not any(o.name.endswith("forearm") for o in bpy.data.objects)
     ev = skin.evaluated_get(bpy.context.evaluated_depsgraph_get())
@@ -217,7 +217,7 @@ def test_stump_faces_leave_the_skin_mesh_and_come_back(bpy_clean, addon, model):
     skin = util.hand_meshes(arm)["skin"]
     layout = fa_core.cached_layout(model, arm.nimble.forearm_mm)[0]
     with_forearm = _skin_state(bpy, skin)
-    assert forearm.stump_hidden(skin.data)
+    assert forearm.stump_hidden(skin.data, model)
     stump = layout.hidden[plain["faces"]].any(axis=1)
     assert 0 < stump.sum() < len(stump)
     assert np.array_equal(with_forearm["faces"], plain["faces"][~stump])  # order kept
@@ -239,7 +239,7 @@ def test_stump_faces_leave_the_skin_mesh_and_come_back(bpy_clean, addon, model):
     wrapped.set_visible(True)
     assert _same(_skin_state(bpy, skin), with_forearm)
     arm.nimble.forearm_mm = 0.0
-    assert not forearm.stump_hidden(skin.data)
+    assert not forearm.stump_hidden(skin.data, model)
     restored = _skin_state(bpy, skin)
     different = [k for k in plain if not _same(plain[k], restored[k])]
     assert not different, different
@@ -368,7 +368,7 @@ mm = (co - M[:3, 3]) @ np.linalg.inv(M[:3, :3]).T
 ref = fa.forearm_from_forward(model, layout, model.forward(theta=th, beta=be, root_rotation=ro),
                               be)[0]
 emit({"err": float(np.abs(mm - ref).max()), "forearm_mm": arm.nimble.forearm_mm,
-      "stump out": rf.stump_hidden(rf.skin_of(arm).data),
+      "stump out": rf.stump_hidden(rf.skin_of(arm).data, model),
       "faces": len(rf.skin_of(arm).data.polygons), "model faces": len(model.skin_f)})
 """
 
@@ -405,9 +405,18 @@ def test_gltf_export_carries_the_forearm(bpy_clean, addon, model, tmp_path):
     out = tmp_path / "hand.glb"
     assert bpy.ops.nimble.export(filepath=str(out), format="GLTF") == {"FINISHED"}
     assert forearm.forearm_of(arm) == obj
+    # without the forearm, the skin is exported whole (its copy gets the stump's faces back)
+    hand_only = tmp_path / "hand_only.glb"
+    assert bpy.ops.nimble.export(filepath=str(hand_only), format="GLTF",
+                                 include_forearm=False) == {"FINISHED"}
+    assert forearm.stump_hidden(skin.data, model) and len(skin.data.polygons) == n_skin
     n_forearm = len(obj.data.polygons)
     from blender_helpers import clear_scene
 
+    clear_scene()
+    bpy.ops.import_scene.gltf(filepath=str(hand_only))
+    assert sorted(len(o.data.polygons) for o in bpy.context.scene.objects
+                  if o.type == "MESH" and o.find_armature()) == [len(model.skin_f)]
     clear_scene()
     bpy.ops.import_scene.gltf(filepath=str(out))
     meshes = {len(o.data.polygons): o for o in bpy.context.scene.objects

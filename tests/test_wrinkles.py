@@ -335,6 +335,9 @@ def test_packaged_thumb_adduction_purlicue_folds(W, adducted_hand):
 
     faces = W._faces(skin.data)
     surf = W._surface_mask(skin)
+    on_face = np.zeros(len(surf), dtype=bool)
+    on_face[faces.ravel()] = True  # (a forearm takes the stump's faces out)
+    surf &= on_face
     rest_mm = blender_to_model(W.rest_skin(arm, skin))
     joints_mm = blender_to_model(W.rest_joints(arm))
     region = ww.purlicue_region(rest_mm, joints_mm) & surf
