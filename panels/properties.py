@@ -10,7 +10,8 @@ from ..nimble_addon.pose_controls import N_CONTROLS, VALUE_MAX, VALUE_MIN
 from ..rendering import forearm as forearm_looks
 from ..rendering import material as skin_material
 from ..rendering import wrinkles
-from ..rig import params
+from ..rig import appearance_controls, forearm, ik, params
+from ..rig.appearance_controls import sync_from_alpha
 from ..rig.util import tag_hand
 
 
@@ -31,8 +32,6 @@ def _alpha(self, context):
         forearm_looks.update_rig_forearm_colour(arm)
     except Exception as exc:  # noqa: BLE001 - an update callback must not raise
         print(f"NIMBLE: {arm.name}: could not update the skin material: {exc}")
-    from ..rig.appearance_controls import sync_from_alpha
-
     sync_from_alpha(arm)
     tag_hand(arm)
 
@@ -55,8 +54,6 @@ def _wrinkles(self, context):
 
 
 def _forearm(self, context):
-    from ..rig import forearm
-
     forearm.on_forearm_changed(self.id_data)
 
 
@@ -65,14 +62,10 @@ def _semantic(self, context):
 
 
 def _appearance_controls(self, context):
-    from ..rig import appearance_controls
-
     appearance_controls.on_controls_changed(self.id_data)
 
 
 def _ik(self, context):
-    from ..rig import ik
-
     ik.on_ik_changed(self.id_data)
 
 

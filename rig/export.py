@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+import bmesh
 import bpy
 
 from ..nimble_addon.armature import (
@@ -33,6 +34,8 @@ from ..nimble_addon.constants import N_BONES
 from ..nimble_addon.rotations import aa_to_matrix, quat_continuity
 from . import pose as pose_mod
 from . import forearm as forearm_mod
+from . import side as side_mod
+from .actions import ensure_action, fcurve_new
 from .forearm import forearm_of
 from .models import get_model
 from .util import hand_meshes
@@ -60,8 +63,6 @@ def sample_animation(arm, frames, progress=None):
     continuous per bone) on ``frames``. Restores the current frame."""
     scene = bpy.context.scene
     current = scene.frame_current, scene.frame_subframe
-    from . import side as side_mod
-
     orient = pose_mod.bone_orientations(arm)
     axes = side_mod.axes(arm)
     aas, quats = [], []
@@ -85,8 +86,6 @@ def sample_animation(arm, frames, progress=None):
 def _key_curves(id_block, path, values_by_index, frames, name, interpolation="LINEAR"):
     """Key ``path[index]`` of ``id_block`` at ``frames`` with the (F,) value arrays in
     ``values_by_index`` ({index: values}); index None for a scalar property."""
-    from .actions import ensure_action, fcurve_new
-
     action = ensure_action(id_block, name)
     for index, values in values_by_index.items():
         fc = fcurve_new(id_block, action, path, 0 if index is None else index,
@@ -130,8 +129,6 @@ def build_export_copy(arm, tissues=("skin",), frames=(1,), correctives="KEYS", p
             pb.rotation_mode = "QUATERNION"
             for c in list(pb.constraints):
                 pb.constraints.remove(c)
-        from . import side as side_mod
-
         for b, name in enumerate(side_mod.bone_names(arm)):
             path = f'pose.bones["{name}"].rotation_quaternion'
             _key_curves(arm_copy, path, {i: quats[:, b, i] for i in range(4)}, frames,
@@ -156,8 +153,6 @@ def build_export_copy(arm, tissues=("skin",), frames=(1,), correctives="KEYS", p
 
 
 def _delete_vertices(me, drop):
-    import bmesh
-
     bm = bmesh.new()
     bm.from_mesh(me)
     bm.verts.ensure_lookup_table()

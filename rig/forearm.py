@@ -19,6 +19,7 @@
 
 import numpy as np
 
+import bmesh
 import bpy
 
 from ..nimble_addon import forearm as core
@@ -32,15 +33,19 @@ from ..nimble_addon.armature import (
     skin_faces,
 )
 from ..nimble_addon.constants import N_SHAPE_PCA, model_to_blender
+from ..nimble_addon.forward import regress_joints
 from ..nimble_addon.mesh import face_keys
+from ..nimble_addon.pass_index import TISSUE_INDEX
 from . import pose as pose_mod
 from . import shape as shape_mod
 from . import side as side_mod
 from .mesh_data import make_mesh, vertex_groups
 from .models import get_model
+from .plain_materials import SKIN_COLOR
+from .util import tag_hand
 
 TISSUE = "forearm"
-OBJECT_PASS_INDEX = 4
+OBJECT_PASS_INDEX = TISSUE_INDEX["forearm"]
 ARMATURE_MODIFIER = "NIMBLE Armature"
 SEAM_MODIFIER = "NIMBLE Seam Normals"
 SEAM_GROUP = "NIMBLE seam"
@@ -82,8 +87,6 @@ def hide_stump(me, layout):
     stump = np.flatnonzero(layout.hidden[_mesh_faces(me)].any(axis=1))
     if not len(stump):
         return 0
-    import bmesh
-
     bm = bmesh.new()
     try:
         bm.from_mesh(me)
@@ -118,8 +121,6 @@ def show_stump(me, model, axes):
     Returns the number of faces put back."""
     if not stump_hidden(me, model):
         return 0
-    import bmesh
-
     faces, uv = skin_faces(model, axes)
     n = len(me.vertices)
     want = face_keys(faces, n)
@@ -212,8 +213,6 @@ def add_seam_normals(forearm_obj, skin_obj, n_loop):
 # --------------------------------------------------------------------------- building
 def _shaped_rest(model, layout, axes):
     """Blender-space forearm at β = 0 (V, 3) and its β key offsets (20, V, 3)."""
-    from ..nimble_addon.forward import regress_joints
-
     sl = model.tissue_slices
     basis = np.asarray(model.shape_basis[:N_SHAPE_PCA], dtype=np.float64)
     std = np.asarray(model.shape_pm_std[:N_SHAPE_PCA], dtype=np.float64)
@@ -263,8 +262,6 @@ def _mesh(arm, model, layout, uv, co, side):
     fade = me.attributes.new(FADE_ATTR, "FLOAT", "POINT")
     fade.data.foreach_set("value", layout.fade.astype(np.float32))
     colour = me.attributes.new(COLOUR_ATTR, "FLOAT_COLOR", "POINT")
-    from .plain_materials import SKIN_COLOR
-
     colour.data.foreach_set("color", np.tile(np.float32(SKIN_COLOR), layout.n_vertices))
     return me
 
@@ -354,8 +351,6 @@ def set_forearm(arm, length_mm):
         return current
     remove_forearm(arm, keep_stump=bool(length) and current is not None)
     obj = build_forearm(arm, length) if length else None
-    from .util import tag_hand
-
     tag_hand(arm, meshes=True)
     return obj
 
