@@ -70,6 +70,22 @@ def face_keys(faces, n):
     return keys
 
 
+def edge_keys(edges, n):
+    """(E,) int64: one number per undirected edge (E, 2) of a mesh of n vertices."""
+    return face_keys(np.sort(np.asarray(edges, dtype=np.int64).reshape(-1, 2), axis=1), n)
+
+
+def positions_in(keys, reference):
+    """(M,) the position of each of ``keys`` (M,) in ``reference`` (R,) of distinct values,
+    ``R`` where it is not there."""
+    reference = np.asarray(reference)
+    if not len(reference):
+        return np.zeros(len(keys), dtype=np.int64)
+    order = np.argsort(reference)
+    pos = np.clip(np.searchsorted(reference[order], keys), 0, len(reference) - 1)
+    return np.where(reference[order][pos] == keys, order[pos], len(reference))
+
+
 def planar_uv(points):
     """A planar UV projection (N, 2) of points (N, 3) onto their two widest axes (for models
     without UVs, e.g. the toy model)."""

@@ -34,7 +34,7 @@ from ..nimble_addon.armature import (
 )
 from ..nimble_addon.constants import N_SHAPE_PCA, model_to_blender
 from ..nimble_addon.forward import regress_joints
-from ..nimble_addon.mesh import face_keys
+from ..nimble_addon.mesh import edge_keys, face_keys, positions_in
 from ..nimble_addon.pass_index import TISSUE_INDEX
 from . import pose as pose_mod
 from . import shape as shape_mod
@@ -115,6 +115,26 @@ def stump_vertices(me, model, axes):
     return out
 
 
+def _new_mesh_edges(faces, n):
+    """(E, 2) the edges Blender gives a new mesh of n vertices with ``faces`` (F, 3), in its
+    order (a new hand's skin is made that way: ``make_mesh``)."""
+    tmp = make_mesh("nimble stump edges", np.zeros((n, 3)), faces)
+    try:
+        edges = np.empty(2 * len(tmp.edges), dtype=np.int64)
+        tmp.edges.foreach_get("vertices", edges)
+    finally:
+        bpy.data.meshes.remove(tmp)
+    return edges.reshape(-1, 2)
+
+
+def _sort_edges_like(bm, edges, n):
+    """Order the bmesh's edges as ``edges`` (E, 2) has them (any others go last)."""
+    bm.edges.index_update()
+    have = edge_keys([(e.verts[0].index, e.verts[1].index) for e in bm.edges], n)
+    rank = positions_in(have, edge_keys(edges, n))
+    bm.edges.sort(key=lambda e: rank[e.index])
+
+
 def show_stump(me, model, axes):
     """Give the skin mesh ``me`` its stump's faces back: afterwards its faces, their corners'
     UVs and its edges are those of a new hand's skin of the side ``axes``, in the same order.
@@ -123,21 +143,10 @@ def show_stump(me, model, axes):
         return 0
     faces, uv = skin_faces(model, axes)
     n = len(me.vertices)
-    want = face_keys(faces, n)
-    have = face_keys(_mesh_faces(me), n)
-    order = np.argsort(want)
-    pos = np.clip(np.searchsorted(want[order], have), 0, len(want) - 1)
-    found = want[order][pos] == have
-    have_index = np.where(found, order[pos], len(want))  # faces not in the model go last
-    missing = np.setdiff1d(np.arange(len(want)), have_index[found])
-    # a new hand's edge order: the one Blender gives the same faces
-    tmp = make_mesh("nimble stump edges", np.zeros((n, 3)), faces)
-    fresh_edges = np.empty(2 * len(tmp.edges), dtype=np.int64)
-    tmp.edges.foreach_get("vertices", fresh_edges)
-    bpy.data.meshes.remove(tmp)
-    fresh_edges = fresh_edges.reshape(-1, 2)
-    edge_want = face_keys(np.sort(fresh_edges, axis=1), n)
-    edge_order = np.argsort(edge_want)
+    # each face's place among a new hand's (faces not in the model go last)
+    have_index = positions_in(face_keys(_mesh_faces(me), n), face_keys(faces, n))
+    missing = np.setdiff1d(np.arange(len(faces)), have_index)
+    fresh_edges = _new_mesh_edges(faces, n)
     bm = bmesh.new()
     try:
         bm.from_mesh(me)
@@ -153,19 +162,13 @@ def show_stump(me, model, axes):
         face_rank = np.concatenate([have_index, missing])
         bm.faces.index_update()
         bm.faces.sort(key=lambda f: face_rank[f.index])
-        bm.edges.index_update()
-        ev = np.array([[e.verts[0].index, e.verts[1].index] for e in bm.edges], dtype=np.int64)
-        ekey = face_keys(np.sort(ev.reshape(-1, 2), axis=1), n)
-        epos = np.clip(np.searchsorted(edge_want[edge_order], ekey), 0, len(edge_want) - 1)
-        edge_rank = np.where(edge_want[edge_order][epos] == ekey, edge_order[epos],
-                             len(edge_want))
-        bm.edges.sort(key=lambda e: edge_rank[e.index])
+        _sort_edges_like(bm, fresh_edges, n)
         bm.to_mesh(me)
     finally:
         bm.free()
     now = np.empty(2 * len(me.edges), dtype=np.int64)
     me.edges.foreach_get("vertices", now)
-    if np.array_equal(face_keys(np.sort(now.reshape(-1, 2), axis=1), n), edge_want):
+    if np.array_equal(edge_keys(now, n), edge_keys(fresh_edges, n)):
         # the same edges in the same order; the ones bmesh made may run the other way
         me.edges.foreach_set("vertices", fresh_edges.astype(np.int32).ravel())
     me.update()
