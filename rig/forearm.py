@@ -127,14 +127,6 @@ def _new_mesh_edges(faces, n):
     return edges.reshape(-1, 2)
 
 
-def _sort_edges_like(bm, edges, n):
-    """Order the bmesh's edges as ``edges`` (E, 2) has them (any others go last)."""
-    bm.edges.index_update()
-    have = edge_keys([(e.verts[0].index, e.verts[1].index) for e in bm.edges], n)
-    rank = positions_in(have, edge_keys(edges, n))
-    bm.edges.sort(key=lambda e: rank[e.index])
-
-
 def show_stump(me, model, axes):
     """Give the skin mesh ``me`` its stump's faces back: afterwards its faces, their corners'
     UVs and its edges are those of a new hand's skin of the side ``axes``, in the same order.
@@ -162,7 +154,11 @@ def show_stump(me, model, axes):
         face_rank = np.concatenate([have_index, missing])
         bm.faces.index_update()
         bm.faces.sort(key=lambda f: face_rank[f.index])
-        _sort_edges_like(bm, fresh_edges, n)
+        bm.edges.index_update()
+        edge_rank = positions_in(
+            edge_keys([(e.verts[0].index, e.verts[1].index) for e in bm.edges], n),
+            edge_keys(fresh_edges, n))
+        bm.edges.sort(key=lambda e: edge_rank[e.index])
         bm.to_mesh(me)
     finally:
         bm.free()

@@ -70,6 +70,36 @@ def test_outward_faces():
     assert not flipped.any()
 
 
+def test_face_and_edge_keys_find_faces_among_others():
+    rng = np.random.default_rng(4)
+    n = 6000
+    faces = np.array([rng.choice(n, 3, replace=False) for _ in range(500)])
+    keys = mesh.face_keys(faces, n)
+    assert len(np.unique(keys)) == len(faces)
+    # the corner order counts for faces, not for edges
+    assert mesh.face_keys(faces[:, [1, 2, 0]], n)[0] != keys[0]
+    assert np.array_equal(mesh.edge_keys(faces[:, [1, 0]], n), mesh.edge_keys(faces[:, :2], n))
+    pick = rng.permutation(len(faces))[:200]
+    strangers = faces[:5, ::-1]  # reversed: not among the faces
+    found = mesh.positions_in(np.concatenate([keys[pick], mesh.face_keys(strangers, n)]), keys)
+    assert np.array_equal(found[:200], pick)
+    assert np.all(found[200:] == len(faces))
+    assert np.all(mesh.positions_in(keys[:3], np.array([], np.int64)) == 0)
+
+
+def test_skin_faces_are_the_rig_skin_faces_of_either_side(model):
+    from nimble_addon.handedness import axes_for
+
+    right, uv = armature.skin_faces(model)
+    left, _ = armature.skin_faces(model, axes_for("left"))
+    assert right.shape == left.shape == model.faces("skin").shape
+    # the same triangles; a mirrored hand winds some the other way to keep them outward
+    assert np.array_equal(np.sort(right, axis=1), np.sort(model.faces("skin"), axis=1))
+    assert np.array_equal(np.sort(left, axis=1), np.sort(right, axis=1))
+    assert not np.array_equal(left, right)
+    assert uv is None or uv.shape == right.shape + (2,)
+
+
 def test_connected_components_and_planar_uv():
     faces = np.array([[0, 1, 2], [2, 1, 3], [4, 5, 6]])
     labels = mesh.connected_components(8, faces)
