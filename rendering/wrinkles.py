@@ -32,7 +32,10 @@ from mathutils.bvhtree import BVHTree
 
 from ..nimble_addon import MUSCLE_GROUP_NAMES
 from ..nimble_addon import wrinkle_weights as ww
+from ..nimble_addon.armature import skin_faces
 from ..nimble_addon.constants import BONE_HEAD_JOINT, BONE_TAIL_JOINT, blender_to_model
+from ..rig.forearm import stump_hidden
+from ..rig.models import get_model
 from ..rig.side import axes, bone_names
 from ..rig.util import hand_meshes
 from .wrinkle_nodes import (
@@ -220,8 +223,17 @@ def compute_pin_weights(arm, floor=ww.PIN_FLOOR):
     skin = skin_of(arm)
     v = to_model(rest_skin(arm, skin), arm)
     joints = to_model(rest_joints(arm), arm)
-    return ww.pin_weights(v, _faces(skin.data), joints, _surface_mask(skin), _palmar_points(arm),
-                          floor=floor)
+    return ww.pin_weights(v, _whole_skin_faces(arm, skin), joints, _surface_mask(skin),
+                          _palmar_points(arm), floor=floor)
+
+
+def _whole_skin_faces(arm, skin):
+    """(F, 3) the skin's faces including the stump's (out of the mesh while the hand has a
+    forearm), so the pin map does not depend on the forearm."""
+    model = get_model(arm.nimble.model_path)
+    if stump_hidden(skin.data, model):
+        return skin_faces(model, axes(arm))[0]
+    return _faces(skin.data)
 
 
 def _rest_co(obj):
