@@ -19,6 +19,9 @@ JOB = {"samples": 4, "seed": 5, "preset": "preview", "resolution": [64, 64],
 IDS = ["000000", "000001", "000002", "000003"]
 TIMING = ("render_seconds",)
 RENDERED = re.compile(r"^\[\d+/\d+\] (\S+): [\d.]+ s \(Cycles", re.M)
+#: The parent's report of ``--workers``/``--gpus``, read from the folder.
+WORKERS_REPORT = re.compile(r"^\S+: (complete|incomplete): rendered (\d+) sample\(s\) "
+                            r"\[([^\]]*)\], (\d+) complete before, (\d+) missing", re.M)
 
 
 def rendered_ids(*stdouts):
@@ -101,11 +104,21 @@ def test_workers_share_one_folder(job_file, single, tmp_path):
                   "--only", "000001", "000002", timeout=900)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     assert "worker 1" in res.stdout and "exit codes [0, 0]" in res.stdout
+    # The workers' own lines (each once between them: whole lines, however they interleave)
+    # and the parent's report from the folder agree.
     assert rendered_ids(res.stdout) == ["000001", "000002"]
+    assert WORKERS_REPORT.findall(res.stdout) == [
+        ("complete", "2", "000001, 000002", "0", "0")]
     for sid in ("000001", "000002"):
         assert json.loads((out / f"{sid}.json").read_text())["keypoints_2d"] == \
             json.loads((single / f"{sid}.json").read_text())["keypoints_2d"]
     assert_no_leftovers(out)
+    # Again on the finished folder: nothing to render, and the report says so.
+    again = run_cli("batch", "--job", job_file, "--out", out, "--workers", "2",
+                    "--only", "000001", "000002", timeout=900)
+    assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-2000:]
+    assert rendered_ids(again.stdout) == []
+    assert WORKERS_REPORT.findall(again.stdout) == [("complete", "0", "", "2", "0")]
 
 
 def _have_ray():
