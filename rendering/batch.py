@@ -585,29 +585,6 @@ def manifest(job, shard, ids, status, stats):
     }
 
 
-def shard_sample_indices(job, shard, only=None):
-    """The sample indices of ``job`` that shard ``shard`` ((i, N)) renders: those of
-    ``only`` (sample ids, any shard) when given. Raises ds.JobError for an unknown id."""
-    if not only:
-        return ds.shard_indices(job.indices(), shard)
-    wanted = set(only)
-    known = {ds.sample_id(job, i): i for i in job.indices()}
-    bad = sorted(w for w in wanted if w not in known)
-    if bad:
-        raise ds.JobError(f"--only: not sample ids of this job: {bad}")
-    return [known[w] for w in sorted(wanted)]
-
-
-def planned_ids(job, shard, only=None):
-    """The ids that a ``batch`` of ``shard`` plans, in order: stills' ids, or each sequence
-    sample's frame ids."""
-    indices = shard_sample_indices(job, shard, only)
-    if job.kind == "still":
-        return [ds.sample_id(job, i) for i in indices]
-    n_frames = seq.n_frames(job)
-    return [seq.frame_id(ds.sample_id(job, i), f) for i in indices for f in range(n_frames)]
-
-
 def run_batch(job_path, out_dir, shard="0/1", only=None, force=False, builder=None,
               log=None, dry_run=False, model=None, device=None, threads=0,
               write_manifests=True):
@@ -625,14 +602,14 @@ def run_batch(job_path, out_dir, shard="0/1", only=None, force=False, builder=No
     if job.wrinkles and builder == "mesh":
         raise ds.JobError("'wrinkles': needs the rig builder (the cloth runs on the rigged "
                           "skin); drop --builder mesh")
-    indices = shard_sample_indices(job, shard_t, only)
+    indices = ds.select_indices(job, shard_t, only)
     n_frames = seq.n_frames(job)
 
     def unit_ids(i):  # a still's id, or a sequence sample's frame ids
         sid = ds.sample_id(job, i)
         return [sid] if job.kind == "still" else [seq.frame_id(sid, f) for f in range(n_frames)]
 
-    ids = [u for i in indices for u in unit_ids(i)]
+    ids = seq.unit_ids(job, indices)
     out = Path(out_dir)
     if dry_run:
         for i in indices:
@@ -761,7 +738,7 @@ def finish_manifest(job_path, out_dir, shard="0/1"):
     """Write the manifest of a shard whose samples other processes rendered (the status from
     disk); returns it."""
     job, shard_t, _ = validate(job_path, out_dir, shard)
-    ids = planned_ids(job, shard_t)
+    ids = seq.unit_ids(job, ds.shard_indices(job.indices(), shard_t))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_manifest(out, job, shard_t, ids, {"planned": len(ids)})

@@ -168,10 +168,11 @@ def _write_annotation(f, scene, hand, out, pose_aa, az, el):
 
 def cmd_batch_workers(a):
     """--workers N / --gpus: check everything here, then run one process per worker."""
+    from ..nimble_addon.dataset import sequences as seq
     from ..nimble_addon.distributed import workers as dworkers
     from . import devices
     from . import workers as rworkers
-    from .batch import planned_ids, validate
+    from .batch import validate
 
     if a.force:
         raise CliError("--force with --workers/--gpus: every worker would re-render every "
@@ -179,8 +180,8 @@ def cmd_batch_workers(a):
     if a.dry_run:
         raise CliError("--dry-run with --workers/--gpus: run the dry run in one process")
     job, shard, _ = validate(a.job, a.out, a.shard, model=a.model, device=a.device)
-    ids = planned_ids(job, shard, a.only)
-    before = complete_on_disk(a.out, job.digest(), ids)
+    ids = seq.unit_ids(job, ds.select_indices(job, shard, a.only))
+    before = dworkers.complete_on_disk(a.out, job.digest(), ids)
     try:
         if a.gpus:
             backend = devices.resolve(job.device)
@@ -196,29 +197,9 @@ def cmd_batch_workers(a):
         raise CliError(str(exc)) from None
     codes = rworkers.run_workers(argv, envs)
     print(f"{PROG}: {len(codes)} worker(s) finished, exit codes {codes}", flush=True)
-    print(f"{PROG}: {workers_report(ids, before, complete_on_disk(a.out, job.digest(), ids))}",
-          flush=True)
+    after = dworkers.complete_on_disk(a.out, job.digest(), ids)
+    print(f"{PROG}: {dworkers.workers_report(ids, before, after)}", flush=True)
     return max(codes) if codes else 0
-
-
-def complete_on_disk(out, digest, ids):
-    """The ids of ``ids`` whose sample is complete in folder ``out`` (of the job ``digest``)."""
-    return {sid for sid in ids if ds.sample_complete(out, sid, digest)}
-
-
-#: The ids a workers report names before it abbreviates.
-REPORT_IDS = 20
-
-
-def workers_report(ids, before, after):
-    """What the workers did, read from the folder (their own lines interleave): the samples
-    of ``ids`` complete ``after`` them that were not ``before``, and what is still missing."""
-    rendered = [sid for sid in ids if sid in after and sid not in before]
-    missing = [sid for sid in ids if sid not in after]
-    shown = ", ".join(rendered[:REPORT_IDS]) + (", ..." if len(rendered) > REPORT_IDS else "")
-    return (f"{'complete' if not missing else 'incomplete'}: rendered {len(rendered)} "
-            f"sample(s) [{shown}], {len(before & set(ids))} complete before, "
-            f"{len(missing)} missing" + (f" (first {missing[0]})" if missing else ""))
 
 
 def cmd_batch(a):

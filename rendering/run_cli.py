@@ -28,33 +28,16 @@ def load_extension(name="nimble_hand"):
     return module
 
 
-def whole_line_output():
-    """Make ``sys.stdout`` and ``sys.stderr`` write each line with one system call (line
-    buffered). Worker processes (``batch --workers``/``--gpus``) share their parent's stdout;
-    an unbuffered stream (``python -u``, ``PYTHONUNBUFFERED``) writes a printed line and its
-    newline in two calls, and another worker's line landing between them ends up in the
-    middle of this one. One call of at most PIPE_BUF bytes (4096 on Linux) is never split."""
-    import io
-
-    for name in ("stdout", "stderr"):
-        stream = getattr(sys, name)
-        if not isinstance(stream, io.TextIOWrapper):
-            continue  # replaced by a host (a capture, Blender's console): left alone
-        if isinstance(stream.buffer, io.BufferedWriter):
-            stream.reconfigure(line_buffering=True, write_through=False)
-        elif isinstance(stream.buffer, io.FileIO):  # unbuffered: give it a buffer
-            stream.flush()
-            setattr(sys, name, open(stream.fileno(), "w", buffering=1, closefd=False,
-                                    encoding=stream.encoding, errors=stream.errors))
-
-
 def main(argv):
-    whole_line_output()
     if "--" in argv:
         argv = argv[argv.index("--") + 1:]
     elif argv and Path(argv[0]).resolve() == Path(__file__).resolve():
         argv = argv[1:]
-    return load_extension().cli_main(argv)
+    ext = load_extension()
+    # Workers print into their parent's stdout: each line in one write.
+    importlib.import_module(f"{ext.__name__}.nimble_addon.distributed.workers") \
+        .whole_line_output()
+    return ext.cli_main(argv)
 
 
 def exit_process(code=0):

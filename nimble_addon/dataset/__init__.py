@@ -33,7 +33,7 @@ from .rules import JobError, RuleError, key, parse
 from .settings import (Preset, RenderFlags, SampleParams, load_params, parse_preset,
                        parse_render_flags)
 from .sampling import (draw_sample, parse_shard, random_rotation_aa, rotation_angle_quantile,
-                       sample_seed, shard_indices)
+                       sample_seed, select_indices, shard_indices)
 
 __all__ = [
     "FATAL_WRITE_ERRNOS", "OutputError", "is_fatal_write_error", "is_temp_of", "json_bytes",
@@ -48,6 +48,6 @@ __all__ = [
     "frame_points", "intrinsics", "key", "load_job", "look_at", "manifest_name", "parse",
     "parse_job", "parse_preset", "parse_render_flags", "parse_shard", "Preset",
     "RenderFlags", "SampleParams", "load_params", "project", "random_rotation_aa", "read_table",
-    "remove_stale_temps", "sample_complete", "sample_id", "sample_seed", "shard_indices",
+    "remove_stale_temps", "sample_complete", "sample_id", "sample_seed", "select_indices", "shard_indices",
     "temp_path", "to_jsonable", "world_to_camera_opencv",
 ]

@@ -251,3 +251,17 @@ def parse_shard(text, env=None):
 
 #: The indices of one shard (i, N): every N-th from the i-th.
 shard_indices = _shards.shard_indices
+
+
+def select_indices(job, shard, only=None):
+    """The sample indices of ``job`` that a batch of ``shard`` ((i, N)) renders, in order:
+    those of ``only`` (sample ids, whatever their shard) when given. Raises JobError naming
+    the ids of ``only`` that are not this job's."""
+    if not only:
+        return shard_indices(job.indices(), shard)
+    wanted = set(only)
+    known = {sample_id(job, i): i for i in job.indices()}
+    bad = sorted(w for w in wanted if w not in known)
+    if bad:
+        raise JobError(f"--only: not sample ids of this job: {bad}")
+    return [known[w] for w in sorted(wanted)]

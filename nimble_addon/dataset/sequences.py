@@ -19,6 +19,7 @@ import numpy as np
 
 from ..constants import N_BONES, N_POSE_PCA
 from ..rotations import aa_to_quat, quat_to_aa, slerp
+from .jobs import sample_id
 from .rules import JobError
 
 KINDS = ("still", "sequence")
@@ -57,6 +58,15 @@ def n_frames(job):
     if job.kind != "sequence":
         return 1
     return len(load_pose_file(job.pose_file)) if job.pose_file else job.frames
+
+
+def unit_ids(job, indices):
+    """The ids of what samples ``indices`` of ``job`` write, in order: a still's id, or each
+    frame's id of a sequence sample."""
+    if job.kind != "sequence":
+        return [sample_id(job, i) for i in indices]
+    n = n_frames(job)
+    return [frame_id(sample_id(job, i), f) for i in indices for f in range(n)]
 
 
 def slerp_poses(start, end, n):

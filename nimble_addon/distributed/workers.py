@@ -1,6 +1,7 @@
 """The bpy-free side of several worker processes over one batch folder: what each worker is
-told (its command line, its GPU visibility, its CPU threads) and what the folder says once
-they are done (the status read from disk, a claimed stem's temporaries)."""
+told (its command line, its GPU visibility, its CPU threads), how its output stays whole
+lines, and what the folder says once they are done (the status and the samples rendered,
+read from disk; a claimed stem's temporaries)."""
 
 import os
 from pathlib import Path
@@ -44,6 +45,50 @@ def worker_argv(a, shard, device, threads):
     if a.only:
         argv += ["--only", *a.only]
     return argv
+
+
+def complete_on_disk(out, digest, ids):
+    """The ids of ``ids`` whose sample is complete in folder ``out`` (of the job ``digest``)."""
+    from ..dataset import sample_complete
+
+    return {sid for sid in ids if sample_complete(out, sid, digest)}
+
+
+#: The ids a workers report names before it abbreviates.
+REPORT_IDS = 20
+
+
+def workers_report(ids, before, after):
+    """What the workers did, read from the folder rather than from their output: the samples
+    of ``ids`` complete ``after`` them that were not ``before`` (sets of ids), and how many
+    are still missing."""
+    rendered = [sid for sid in ids if sid in after and sid not in before]
+    missing = [sid for sid in ids if sid not in after]
+    shown = ", ".join(rendered[:REPORT_IDS]) + (", ..." if len(rendered) > REPORT_IDS else "")
+    return (f"{'complete' if not missing else 'incomplete'}: rendered {len(rendered)} "
+            f"sample(s) [{shown}], {len(before & set(ids))} complete before, "
+            f"{len(missing)} missing" + (f" (first {missing[0]})" if missing else ""))
+
+
+def whole_line_output():
+    """Make ``sys.stdout`` and ``sys.stderr`` write each line with one system call (line
+    buffered). Worker processes share their parent's stdout; an unbuffered stream
+    (``python -u``, ``PYTHONUNBUFFERED``) writes a printed line and its newline in two calls,
+    and another worker's line landing between them ends up in the middle of this one. One
+    call of at most PIPE_BUF bytes (4096 on Linux) is never split."""
+    import io
+    import sys
+
+    for name in ("stdout", "stderr"):
+        stream = getattr(sys, name)
+        if not isinstance(stream, io.TextIOWrapper):
+            continue  # replaced by a host (a capture, Blender's console): left alone
+        if isinstance(stream.buffer, io.BufferedWriter):
+            stream.reconfigure(line_buffering=True, write_through=False)
+        elif isinstance(stream.buffer, io.FileIO):  # unbuffered: give it a buffer
+            stream.flush()
+            setattr(sys, name, open(stream.fileno(), "w", buffering=1, closefd=False,
+                                    encoding=stream.encoding, errors=stream.errors))
 
 
 def status_on_disk(out, digest, ids):
