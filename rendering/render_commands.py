@@ -12,7 +12,9 @@ import bpy
 from ..nimble_addon import dataset as ds
 from ..nimble_addon import ground_truth as gt
 from ..nimble_addon import hdri
+from ..nimble_addon.dataset import sequences as seq
 from ..nimble_addon.dataset.command_line import PROG, CliError, hand_parameters, pose_preset
+from ..nimble_addon.dataset.selection import selected_indices
 from ..nimble_addon.distributed import workers as dworkers
 from . import camera as rcam
 from . import devices
@@ -148,6 +150,8 @@ def cmd_batch_workers(a):
     if a.dry_run:
         raise CliError("--dry-run with --workers/--gpus: run the dry run in one process")
     job, shard, _ = validate(a.job, a.out, a.shard, model=a.model, device=a.device)
+    ids = seq.unit_ids(job, selected_indices(job, shard, a.only))
+    before = dworkers.complete_on_disk(a.out, job.digest(), ids)
     try:
         if a.gpus:
             backend = devices.resolve(job.device)
@@ -163,6 +167,8 @@ def cmd_batch_workers(a):
         raise CliError(str(exc)) from None
     codes = rworkers.run_workers(argv, envs)
     print(f"{PROG}: {len(codes)} worker(s) finished, exit codes {codes}", flush=True)
+    after = dworkers.complete_on_disk(a.out, job.digest(), ids)
+    print(f"{PROG}: {dworkers.workers_report(ids, before, after)}", flush=True)
     return max(codes) if codes else 0
 
 

@@ -34,7 +34,11 @@ def main(argv):
         argv = argv[argv.index("--") + 1:]
     elif argv and Path(argv[0]).resolve() == Path(__file__).resolve():
         argv = argv[1:]
-    return load_extension().cli_main(argv)
+    ext = load_extension()
+    # Workers print into their parent's stdout: each line in one write.
+    importlib.import_module(f"{ext.__name__}.nimble_addon.distributed.workers") \
+        .whole_line_output()
+    return ext.cli_main(argv)
 
 
 def exit_process(code=0):
