@@ -25,6 +25,7 @@ from ..nimble_addon.colour import srgb_to_linear
 from ..nimble_addon.pass_index import FOREARM_MATERIAL, TISSUE_INDEX
 from ..rig import forearm as rig_forearm
 from ..rig.models import get_model
+from ..rig.side import axes as side_axes
 from .material import find_skin_material
 
 FOREARM_OBJECT_INDEX = TISSUE_INDEX["forearm"]
@@ -297,7 +298,7 @@ class RigForearm:
         self.obj = rig_forearm.forearm_of(arm)
         self.layout = _rig_layout(arm, self.obj, model)
         skin = rig_forearm.skin_of(arm)
-        self.mask = None if skin is None else skin.modifiers.get(rig_forearm.STUMP_MODIFIER)
+        self.skin = skin
 
         skin_mat = find_skin_material(skin)
         if skin_mat is not None:  # (a rebuilt skin material loses the damping)
@@ -307,9 +308,15 @@ class RigForearm:
         set_forearm_colour(self.obj.data, self.model, self.layout, alpha)
 
     def set_visible(self, visible):
+        """Show or hide the forearm; the skin's stump faces go out or back in with it (views
+        without the forearm show the closed hand)."""
         self.obj.hide_render = self.obj.hide_viewport = not visible
-        if self.mask is not None:
-            self.mask.show_render = self.mask.show_viewport = bool(visible)
+        if self.skin is None:
+            return
+        if visible:
+            rig_forearm.hide_stump(self.skin.data, self.layout)
+        else:
+            rig_forearm.show_stump(self.skin.data, self.model, side_axes(self.arm))
 
     def update(self, out, beta):
         """Nothing to do: the rig's shape keys and bones pose the forearm."""
