@@ -637,7 +637,7 @@ def run_batch(job_path, out_dir, shard="0/1", only=None, force=False, builder=No
         sid = ds.sample_id(job, i)
         return [sid] if job.kind == "still" else [seq.frame_id(sid, f) for f in range(n_frames)]
 
-    ids = [u for i in indices for u in unit_ids(i)]
+    ids = seq.unit_ids(job, indices)
     out = Path(out_dir)
     if dry_run:
         for i in indices:
@@ -757,9 +757,7 @@ def finish_manifest(job_path, out_dir, shard="0/1"):
     """Write the manifest of a shard whose samples other processes rendered (the status from
     disk); returns it."""
     job, shard_t, _ = validate(job_path, out_dir, shard)
-    ids = [ds.sample_id(job, i) for i in ds.shard_indices(job.indices(), shard_t)]
-    if job.kind != "still":  # a sequence's units are its frames
-        ids = [seq.frame_id(sid, f) for sid in ids for f in range(seq.n_frames(job))]
+    ids = seq.unit_ids(job, ds.shard_indices(job.indices(), shard_t))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_manifest(out, job, shard_t, ids, {"planned": len(ids)})
