@@ -31,6 +31,7 @@ from . import camera as rcam
 from . import capture_post
 from . import devices as rdevices
 from . import exposure as rexp
+from . import hair as rhair
 from . import occluders as rocc
 from . import presets as rpresets
 from . import wrinkle_bake
@@ -181,6 +182,8 @@ class BatchRenderer:
             rwrinkles.enable_with_collision(hand.armature)  # baked before each render
         for tissue, obj in hand.meshes.items():
             obj.pass_index = pidx.object_index(k, tissue)
+        if job.hair and "skin" in hand.meshes:
+            rhair.add_hair(hand.meshes["skin"], self.model, hand.alpha)
         if hand.forearm is not None:
             hand.forearm.obj.pass_index = pidx.object_index(k, "forearm")
         hand.set_view(job.view)
@@ -240,6 +243,10 @@ class BatchRenderer:
                 hand.set_params(pose_aa=traj[frame], beta=h["beta"], alpha=h["alpha"],
                                 root_rotation=h["root_rotation"])
             hand.set_offset(h["offset"])
+            if self.job.hair and "skin" in hand.meshes:
+                if not rhair.has_hair(hand.meshes["skin"]):  # a new rig for the other side
+                    rhair.add_hair(hand.meshes["skin"], self.model, hand.alpha)
+                rhair.set_hair_alpha(hand.meshes["skin"], self.model, hand.alpha)
 
     def render_sample(self, index, frame=None, claim=None):
         """Render sample ``index`` (``frame`` of it for a sequence); returns (total seconds,
