@@ -16,6 +16,7 @@ import numpy as np
 
 import bpy
 
+from ..nimble_addon import backgrounds as nbg
 from ..nimble_addon import dataset as ds
 from ..nimble_addon import exr_passes
 from ..nimble_addon import ground_truth as gt
@@ -159,6 +160,8 @@ class BatchRenderer:
         self.hdri_names = sorted(self.hdri_kinds)
         self.capture = effective_capture(job)
         self.backgrounds = rworld.backdrop_images(job.backgrounds)
+        self.photos = nbg.shipped()
+        self.photo_info = nbg.catalogue()
         from ..nimble_addon.pose_limits import PoseSource
 
         self.poses = PoseSource(model, job.pose_source, job.pose_noise, job.pose_file or None,
@@ -277,7 +280,7 @@ class BatchRenderer:
         t0 = time.perf_counter()
         job, scene = self.job, self.scene
         s = ds.draw_sample(job, index, self.hdri_names, self.hdri_kinds, self.poses,
-                           self.capture, len(self.backgrounds))
+                           self.capture, (len(self.photos), len(self.backgrounds)))
         sample_id = s["id"]
         if frame is not None:
             s = dict(s, id=seq.frame_id(sample_id, frame))
@@ -326,14 +329,7 @@ class BatchRenderer:
                     bpy.data.objects.remove(o)
                 occ_objs = kept
         meter_s = time.perf_counter() - t_render
-        bg = s["background"]
-        if bg is not None:
-            # The photo's mid-grey lands where the meter put the hand's grey card.
-            key = s["exposure"]["key"] if s["exposure"] else 0.18
-            bg = dict(bg, path=str(self.backgrounds[bg["image"]]),
-                      strength=bg["brightness"] * key / 0.18)
-            s["background"] = {**bg, "file": bg["path"]}
-        rworld.set_backdrop(scene, bg)
+        s["background"] = self._set_background(s["background"], exposure, cap, centre)
         exr_tmp = None
         passes = job.exr_passes()
         # The EXR holds every enabled pass (Blender writes it while rendering); with exposure
@@ -447,6 +443,46 @@ class BatchRenderer:
         return time.perf_counter() - t0, render_s + self._amodal_seconds
 
     _amodal_seconds = 0.0
+
+    def _set_background(self, bg, exposure, cap, centre):
+        """Show sample background ``bg`` (``backgrounds.draw_background``; None = the HDRI)
+        behind the hand: cropped to the frame, defocused as the camera would (its f-stop, or
+        NO_DOF_F_STOP without depth of field, the background ``distance_ratio`` × the hand's
+        distance away), with the camera's white-balance error, and as bright as
+        ``luminance_ratio`` × the hand's metered luminance. Returns its annotation."""
+        scene = self.scene
+        if bg is None:
+            rworld.set_backdrop(scene, None)
+            return {"kind": "hdri"}
+        if bg["kind"] == "photo":
+            name, path = self.photos[bg["image"]]
+            info = self.photo_info[name]
+            record = {"kind": "photo", "name": name, "file": f"backgrounds/{info['file']}",
+                      "author": info["author"], "licence": info["licence"],
+                      "source": info["source"]}
+        else:
+            path = self.backgrounds[bg["image"]]
+            record = {"kind": "user", "file": str(path)}
+        r = scene.render
+        size = (int(r.resolution_x * r.resolution_percentage / 100),
+                int(r.resolution_y * r.resolution_percentage / 100))
+        cam = scene.camera
+        m = np.array(cam.matrix_world)
+        focus = float(max((np.asarray(centre) - m[:3, 3]) @ -m[:3, 2], 1e-3))
+        f_stop = cap["dof"]["f_stop"] if cap.get("dof") else nbg.NO_DOF_F_STOP
+        sensor_px = size[1] if cam.data.sensor_fit == "VERTICAL" else (
+            size[0] if cam.data.sensor_fit == "HORIZONTAL" else max(size))
+        sigma = nbg.defocus_sigma_px(cam.data.lens, f_stop, focus, bg["distance_ratio"],
+                                     cam.data.sensor_width, sensor_px)
+        reference = (exposure["target"] if exposure and exposure.get("metered")
+                     else nbg.REFERENCE_LUMINANCE)
+        rgb, info = nbg.compose(rworld.linear_pixels(path), size, bg, reference, sigma,
+                                cap.get("white_balance_error"))
+        rworld.set_backdrop(scene, rgb)
+        return {**record, "zoom": bg["zoom"], "centre": bg["centre"],
+                "luminance_ratio": bg["luminance_ratio"],
+                "distance_ratio": bg["distance_ratio"], "focus_m": round(focus, 4),
+                "f_stop": round(float(f_stop), 3), **info}
 
     def _write_amodal(self, path, size, sid):
         """Render each tissue of each hand alone (1 sample, no denoising, no bounces) for its

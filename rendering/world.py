@@ -18,7 +18,7 @@ import numpy as np
 
 import bpy
 
-from ..nimble_addon import lighting
+from ..nimble_addon import capture, lighting
 from ..nimble_addon import hdri as nimble_hdri
 from ..nimble_addon.hdri import HDRI_SUFFIXES, HdriError
 
@@ -161,37 +161,67 @@ def _build_nodes(nt):
     return env
 
 
-def set_backdrop(scene, backdrop):
-    """Show an image behind the hand (camera rays only) or, with None, the HDRI itself.
-    backdrop: {"path", "zoom" (>= 1: the crop is 1/zoom of the image), "centre" (2,) in
-    [0, 1] (where the crop sits), "strength"}. The image fills the frame, its aspect kept."""
+BACKDROP_PIXELS = "NIMBLE Backdrop Pixels"
+_LINEAR = {}
+
+
+def linear_pixels(path):
+    """(H, W, 3) float32 linear values of an image file, rows bottom-up (8-bit images are
+    decoded from sRGB; float images are taken as linear). The last few are kept."""
+    path = Path(path)
+    key = (str(path), path.stat().st_mtime_ns)
+    if key not in _LINEAR:
+        img = bpy.data.images.load(str(path))
+        try:
+            w, h = img.size
+            if w == 0 or h == 0:
+                raise HdriError(f"background image {str(path)!r} could not be read")
+            px = np.empty(w * h * img.channels, dtype=np.float32)
+            img.pixels.foreach_get(px)
+            rgb = px.reshape(h, w, img.channels)[..., :3]
+            if img.channels < 3:
+                rgb = np.repeat(px.reshape(h, w, img.channels)[..., :1], 3, axis=2)
+            is_float = img.is_float
+        finally:
+            bpy.data.images.remove(img)
+        if not is_float:
+            rgb = capture.srgb_to_linear(rgb)
+        while len(_LINEAR) >= 6:
+            _LINEAR.pop(next(iter(_LINEAR)))
+        _LINEAR[key] = np.ascontiguousarray(rgb, dtype=np.float32)
+    return _LINEAR[key]
+
+
+def set_backdrop(scene, rgb):
+    """Show rgb (h, w, 3) linear values, rows bottom-up, pixel for pixel behind the hand
+    (camera rays only, so the HDRI still lights the hand; the frame is w × h pixels), or
+    with None the HDRI itself."""
     nt = scene.world.node_tree
     mix = nt.nodes["NIMBLE Backdrop Mix"]
-    if not backdrop:
+    if rgb is None:
         for link in list(mix.inputs["Fac"].links):
             nt.links.remove(link)
         mix.inputs["Fac"].default_value = 0.0
         return
-    img = bpy.data.images.load(str(backdrop["path"]), check_existing=True)
-    if Path(backdrop["path"]).suffix.lower() not in (".exr", ".hdr"):
-        img.colorspace_settings.name = "sRGB"
-    nt.nodes["NIMBLE Backdrop"].image = img
-    r = scene.render
-    frame_aspect = r.resolution_x / r.resolution_y
-    iw, ih = img.size
-    img_aspect = iw / max(ih, 1)
-    # Window coordinates span [0, 1]^2 over the frame: scale to a crop of the image with the
-    # frame's aspect, 1/zoom of the image's fitting extent, centred at "centre".
-    sx, sy = (frame_aspect / img_aspect, 1.0) if img_aspect > frame_aspect else \
-        (1.0, img_aspect / frame_aspect)
-    z = float(backdrop["zoom"])
-    sx, sy = sx / z, sy / z
-    cx, cy = backdrop["centre"]
+    h, w, _ = rgb.shape
+    img = bpy.data.images.get(BACKDROP_PIXELS)
+    if img is not None and tuple(img.size) != (w, h):
+        bpy.data.images.remove(img)
+        img = None
+    if img is None:
+        img = bpy.data.images.new(BACKDROP_PIXELS, w, h, alpha=False, float_buffer=True)
+    img.colorspace_settings.name = "Linear Rec.709"
+    rgba = np.ones((h, w, 4), dtype=np.float32)
+    rgba[..., :3] = rgb
+    img.pixels.foreach_set(rgba.ravel())
+    img.update()
+    tex = nt.nodes["NIMBLE Backdrop"]
+    tex.image = img
+    tex.interpolation = "Closest"
     m = nt.nodes["NIMBLE Backdrop Mapping"]
-    m.inputs["Scale"].default_value = (sx, sy, 1.0)
-    m.inputs["Location"].default_value = ((1 - sx) * cx, (1 - sy) * cy, 0.0)
-    nt.nodes["NIMBLE Backdrop Background"].inputs["Strength"].default_value = \
-        float(backdrop["strength"])
+    m.inputs["Scale"].default_value = (1.0, 1.0, 1.0)
+    m.inputs["Location"].default_value = (0.0, 0.0, 0.0)
+    nt.nodes["NIMBLE Backdrop Background"].inputs["Strength"].default_value = 1.0
     nt.links.new(nt.nodes["NIMBLE Light Path"].outputs["Is Camera Ray"], mix.inputs["Fac"])
 
 

@@ -85,6 +85,7 @@ print(json.dumps({{"ok": True}}))
         "occluded": dict(common, occluders={"probability": 1.0, "count": [2, 2]}),
         "plain": dict(common),
         "backdrop": dict(common, backgrounds=[str(d / "bg")], passes=[],
+                         background_kinds={"hdri": 0, "photo": 0},
                          capture={"noise_probability": 1.0, "jpeg_probability": 1.0,
                                   "motion_blur_probability": 1.0, "dof_probability": 1.0}),
     }

@@ -81,7 +81,7 @@ def annotation(sample, joints_3d, K, world_to_camera, image_size, extra=None):
         "exposure": sample.get("exposure"),
         "capture": sample.get("capture"),
         "occluders": sample.get("occluders") or [],
-        "background": sample.get("background") or {"image": "hdri"},
+        "background": sample.get("background") or {"kind": "hdri"},
         "light": sample["light"],
         "camera_params": sample["camera"],
     }

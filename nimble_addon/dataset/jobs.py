@@ -50,6 +50,8 @@ CAPTURE_RULES = {"dof_probability": R.Float(0, 1), "f_stop": R.Range(0.5, 128),
 OCCLUDER_DEFAULTS = {"probability": 0.0, "count": (1, 2)}
 OCCLUDER_RULES = {"probability": R.Float(0, 1), "count": R.Range(0, 20)}
 HDRI_KIND_DEFAULTS = {"synthetic": 1.0, "photo": 1.0, "user": 1.0}
+#: What the camera sees behind the hand (nimble_addon.backgrounds.KIND_DEFAULTS).
+BACKGROUND_KINDS = ("hdri", "photo", "user")
 POSE_SOURCES = ("prior", "presets", "file")
 
 
@@ -137,8 +139,11 @@ class Job:
                            doc="redraw poses with a DOF out of range or interpenetrating bones")
     backgrounds: tuple = key((), R.Folders(),
                              doc="folders of images shown behind the hand (camera rays only)")
-    background_probability: float = key(1.0, R.Float(0, 1),
-                                        doc="share of samples with such an image")
+    background_kinds: dict = key(None, R.Optional(R.Settings({k: R.Float(0, 1e6)
+                                                              for k in BACKGROUND_KINDS})),
+                                 doc="weights of what is behind the hand: hdri (the map "
+                                     "itself), photo (a shipped photo), user (an image of "
+                                     "'backgrounds'); default 0.2, 0.8, 0.8")
     source: str = field(default="<dict>", compare=False)
 
     def check(self):
@@ -194,6 +199,11 @@ class Job:
 
     def hdri_kind_weights(self):
         return {**HDRI_KIND_DEFAULTS, **(self.hdri_kinds or {})}
+
+    def background_kind_weights(self):
+        from ..backgrounds import KIND_DEFAULTS
+
+        return {**KIND_DEFAULTS, **(self.background_kinds or {})}
 
     def to_dict(self):
         return {f.name: _plain(getattr(self, f.name)) for f in R.declared(Job)}

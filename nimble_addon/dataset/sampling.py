@@ -6,6 +6,7 @@ import math
 import numpy as np
 
 from ..constants import N_APPEARANCE_PCA, N_POSE_PCA, N_SHAPE_PCA
+from ..backgrounds import draw_background
 from ..distributed import shards as _shards
 from .jobs import sample_id
 from .rules import JobError
@@ -73,20 +74,32 @@ def random_rotation_aa(rng, max_angle_deg):
     return axis * rotation_angle_quantile(u, math.radians(max_angle_deg))
 
 
+#: The background's stream: default_rng([sample seed, BACKGROUND_STREAM]).
+BACKGROUND_STREAM = 3
+
+
+def background_stream(job, index):
+    """The random stream of sample ``index``'s background."""
+    return np.random.default_rng([sample_seed(job.seed, index), BACKGROUND_STREAM])
+
+
 def draw_sample(job, index, hdri_names, hdri_kinds=None, poses=None, capture=None,
-                n_backgrounds=0):
+                backgrounds=(0, 0)):
     """Everything random about sample ``index``, drawn from its own seed: a dict of plain
     values (theta (30,) or None, pose_aa (20, 3) or None, pose, beta (20,), alpha (10,),
     root_rotation (3,), hdri, hdri_kind, hdri_rotation, hdri_strength, light, camera,
-    exposure, capture, occluders).
+    exposure, capture, occluders, background, hands).
 
     hdri_names: the available HDRIs; hdri_kinds: {name: kind} (for the job's ``hdri_kinds``
     weights; None = one kind); poses: a ``pose_limits.PoseSource`` (None = θ from the prior,
     unchecked); capture: the effective capture table (``Job.capture_settings``; None = off);
-    n_backgrounds: the number of background images available (the job's ``backgrounds``).
+    backgrounds: (shipped photos, images in the job's ``backgrounds`` folders) available;
+    the background is drawn by the job's ``background_kinds`` among them and the HDRI itself
+    (``nimble_addon.backgrounds.draw_background``; None = the HDRI).
     The main stream draws θ, β, α, root, HDRI, light and camera in that order; the pose
-    redraws, exposure, capture and occluders come from a second stream of the same seed, so
-    switching them on or off leaves the rest of a sample as it was."""
+    redraws, exposure, capture and occluders come from a second stream of the same seed, the
+    background from a third (``background_stream``), so switching them on or off leaves the
+    rest of a sample as it was."""
     from .. import capture as cap
 
     seed = sample_seed(job.seed, index)
@@ -145,12 +158,8 @@ def draw_sample(job, index, hdri_names, hdri_kinds=None, poses=None, capture=Non
     if occ["probability"] > 0 and extra.uniform() < occ["probability"]:
         n_occ = int(extra.integers(int(occ["count"][0]), int(occ["count"][1]) + 1))
     s["occluders"] = [draw_occluder(extra) for _ in range(n_occ)]
-    s["background"] = None
-    if n_backgrounds and extra.uniform() < job.background_probability:
-        s["background"] = {"image": int(extra.integers(n_backgrounds)),
-                           "zoom": float(extra.uniform(1.0, 2.0)),
-                           "centre": [float(x) for x in extra.uniform(0, 1, 2)],
-                           "brightness": float(extra.uniform(0.7, 1.4))}
+    s["background"] = draw_background(background_stream(job, index),
+                                      job.background_kind_weights(), *backgrounds)
     s["hands"] = draw_hands(job, s)
     return s
 
