@@ -389,7 +389,9 @@ class BatchRenderer:
             self.model, [(h.output, h.matrix_world()) for h in self.hands], K, w2c, size)
         for rec, h in zip(records, s["hands"]):
             rec.update({k: h[k] for k in ("theta", "beta", "alpha", "root_rotation", "offset",
-                                          "person")})
+                                          "person", "pose")})
+            if h.get("pose_aa") is not None:
+                rec["pose_aa"] = h["pose_aa"]
             rec["object_pass_index"] = {t: HAND_PASS_STRIDE * rec["hand_index"] + i
                                         for t, i in TISSUE_PASS_INDEX.items()}
             if frame is not None:

@@ -89,6 +89,25 @@ def test_default_source_never_yields_an_implausible_pose(model, checker):
                                       ds.draw_sample(job, i, ["studio"], poses=source)["theta"])
 
 
+def test_every_hand_of_a_sample_gets_a_checked_pose(model, checker):
+    job = ds.parse_job({"samples": 20, "seed": 2, "hands": 3, "hand_people": "different"})
+    source = PoseSource(model)
+    plain = PoseSource(model, check=False)
+    redrawn = 0
+    for i in range(20):
+        s = ds.draw_sample(job, i, ["studio"], poses=source)
+        unchecked = ds.draw_sample(job, i, ["studio"], poses=plain)
+        assert len(s["hands"]) == 3
+        for h, u in zip(s["hands"], unchecked["hands"]):
+            assert h["pose"]["checked"]
+            assert checker.plausible(h["theta"], h["pose_aa"], h["beta"])
+            redrawn += h["pose"]["draws"] > 1
+            if h["pose"]["draws"] == 1:  # accepted at once: the unchecked draw
+                np.testing.assert_array_equal(h["theta"], u["theta"])
+        assert len({h["theta"].tobytes() for h in s["hands"]}) == 3
+    assert redrawn > 0  # the other hands' priors do fail the check and are redrawn
+
+
 def test_presets_source_adds_noise_within_ranges(model, checker):
     source = PoseSource(model, "presets", noise=1.5)
     job = ds.parse_job({"samples": 10, "pose_source": "presets"})

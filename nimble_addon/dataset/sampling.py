@@ -160,7 +160,7 @@ def draw_sample(job, index, hdri_names, hdri_kinds=None, poses=None, capture=Non
     s["occluders"] = [draw_occluder(extra) for _ in range(n_occ)]
     s["background"] = draw_background(background_stream(job, index),
                                       job.background_kind_weights(), *backgrounds)
-    s["hands"] = draw_hands(job, s)
+    s["hands"] = draw_hands(job, s, poses)
     return s
 
 
@@ -216,15 +216,17 @@ def draw_occluder(rng):
 HAND_SPACING_M = (0.13, 0.22)
 
 
-def draw_hands(job, s):
-    """The hands of sample ``s``: a list of ``job.hands`` dicts (side, theta, beta, alpha,
-    root_rotation, offset (3,) world metres, person). Hand 0 takes the sample's parameters;
-    sides and the other hands come from a stream of their own, so a job's existing draws do
-    not change with these keys."""
+def draw_hands(job, s, poses=None):
+    """The hands of sample ``s``: a list of ``job.hands`` dicts (side, theta, pose_aa, pose,
+    beta, alpha, root_rotation, offset (3,) world metres, person). Hand 0 takes the sample's
+    parameters; sides and the other hands come from a stream of their own, so a job's
+    existing draws do not change with these keys. With ``poses`` (a
+    ``pose_limits.PoseSource``) every other hand's pose comes from it too, so it is checked
+    like the first one's (redraws from a stream per hand)."""
     rng = np.random.default_rng([int(s["seed"]), 13])
     side0 = "left" if rng.uniform() < job.left_probability else "right"
     hands = [{"side": side0, "theta": s["theta"], "pose_aa": s.get("pose_aa"),
-              "beta": s["beta"], "alpha": s["alpha"],
+              "pose": s.get("pose"), "beta": s["beta"], "alpha": s["alpha"],
               "root_rotation": s["root_rotation"], "offset": np.zeros(3), "person": 0}]
     for k in range(1, job.hands):
         same = job.hand_people == "same"
@@ -234,7 +236,7 @@ def draw_hands(job, s):
             side = "left" if rng.uniform() < job.left_probability else "right"
         direction = rng.standard_normal(3) * [1.0, 1.0, 0.4]
         direction /= np.linalg.norm(direction)
-        hands.append({
+        h = {
             "side": side,
             "theta": _truncated_normal(rng, N_POSE_PCA, job.theta_scale, job.truncate),
             "beta": s["beta"] if same else _truncated_normal(rng, N_SHAPE_PCA, job.beta_scale,
@@ -242,10 +244,22 @@ def draw_hands(job, s):
             "alpha": s["alpha"] if same else _truncated_normal(rng, N_APPEARANCE_PCA,
                                                                job.alpha_scale, job.truncate),
             "pose_aa": None,
+            "pose": {"source": "prior", "draws": 1, "checked": False},
             "root_rotation": random_rotation_aa(rng, job.root_rotation_deg),
             "offset": direction * _uniform(rng, HAND_SPACING_M),
             "person": 0 if same else k,
-        })
+        }
+        if poses is not None:
+            pose_rng = np.random.default_rng([int(s["seed"]), 2, k])
+            # a pose file's row for this hand: another row than hand 0's
+            row = int(s["index"]) + k * max(len(poses.file_poses or ()) // job.hands, 1)
+            got = poses.draw(row, h["theta"],
+                             lambda r=pose_rng: _truncated_normal(r, N_POSE_PCA,
+                                                                  job.theta_scale,
+                                                                  job.truncate),
+                             pose_rng, h["beta"])
+            h["theta"], h["pose_aa"], h["pose"] = got["theta"], got["pose_aa"], got["pose"]
+        hands.append(h)
     return hands
 
 
