@@ -114,7 +114,11 @@ def cmd_render(a):
                            "registered)")
         rwrinkles.enable_with_collision(hand.armature)  # baked below, before the render
     hand.set_view(f.view)
-    rworld.setup_world(scene, f.hdri, f.hdri_rotation, f.hdri_strength)
+    capture = _draw_capture(f)
+    c = capture or {}
+    rworld.setup_world(scene, f.hdri, f.hdri_rotation, f.hdri_strength,
+                       white_balance=c.get("white_balance", 0.0),
+                       gain_error=c.get("white_balance_error"))
     rng = np.random.default_rng(f.seed) if f.seed is not None else None
     az, el = f.azimuth, f.elevation
     if rng is None and (az is None or el is None):
@@ -122,6 +126,12 @@ def cmd_render(a):
         el = 35.0 if el is None else el
     rcam.frame_hand(scene, hand.skin_points_world(), azimuth=az, elevation=el,
                     roll_deg=f.roll, focal_mm=f.focal_mm, margin=f.margin, rng=rng)
+    if capture is not None:
+        pts = hand.skin_points_world()
+        rcam.set_depth_of_field(scene, c.get("dof"), 0.5 * (pts.min(axis=0) + pts.max(axis=0)))
+        moving = [hand.armature] if hand.armature is not None else list(hand.meshes.values())
+        rcam.set_motion_blur(scene, moving, c.get("motion_blur"),
+                             float(np.linalg.norm(np.ptp(pts, axis=0))))
     t0 = time.perf_counter()
     baked = wrinkle_bake.bake_before_render(scene)  # no-op unless a hand has wrinkles on
     if baked:
@@ -131,11 +141,17 @@ def cmd_render(a):
     bpy.ops.render.render()
     dt = time.perf_counter() - t0
     out.parent.mkdir(parents=True, exist_ok=True)
-    ds.atomic_write_with(out, lambda p: _save_png(scene, p))
+    if c.get("noise") or c.get("jpeg_quality"):
+        from . import capture_post
+
+        ds.atomic_write_with(out, lambda p: capture_post.save(scene, p, c, _save_png))
+    else:
+        ds.atomic_write_with(out, lambda p: _save_png(scene, p))
     print(f"{PROG}: wrote {out} ({scene.render.resolution_x}x{scene.render.resolution_y}, "
-          f"{scene.cycles.samples} samples, {dt:.1f} s, builder {hand.builder})", flush=True)
+          f"{scene.cycles.samples} samples, {dt:.1f} s, builder {hand.builder})"
+          + (f"; capture {_capture_summary(c)}" if capture is not None else ""), flush=True)
     if f.annotate:
-        _write_annotation(f, scene, hand, out, pose_aa, az, el)
+        _write_annotation(f, scene, hand, out, pose_aa, az, el, capture)
     if f.blend:
         from .material import pack_skin_images
 
@@ -144,15 +160,38 @@ def cmd_render(a):
     return 0
 
 
-def _write_annotation(f, scene, hand, out, pose_aa, az, el):
+def _draw_capture(f):
+    """The camera effects of ``render --capture`` (the batch's draw: defaults < the preset's
+    capture < the flag's table, from the stream [seed, 1]), or None without the flag."""
+    if f.capture is None:
+        return None
+    from ..nimble_addon import capture as cap
+    from . import presets as rpresets
+
+    data = rpresets.load_preset(f.preset)
+    table = {**cap.CAPTURE_DEFAULTS, **(ds.parse_preset(data, where=data["name"]).capture or {}),
+             **f.capture}
+    return cap.draw_capture(np.random.default_rng([f.seed or 0, 1]), table)
+
+
+def _capture_summary(c):
+    parts = [f"f/{c['dof']['f_stop']:.1f}" if c.get("dof") else "no depth of field",
+             f"noise {c['noise']['read']:.4f}" if c.get("noise") else "no noise",
+             f"JPEG q{c['jpeg_quality']}" if c.get("jpeg_quality") else "no JPEG",
+             "motion blur" if c.get("motion_blur") else "no motion blur"]
+    return ", ".join(parts)
+
+
+def _write_annotation(f, scene, hand, out, pose_aa, az, el, capture=None):
     from . import camera as rcam
 
     K, w2c = rcam.camera_matrices(scene)
     s = {"id": out.stem, "index": 0, "seed": f.seed, "theta": hand.theta, "beta": hand.beta,
          "alpha": hand.alpha, "root_rotation": hand.root_rotation,
          "hdri": f.hdri, "hdri_rotation": f.hdri_rotation, "hdri_strength": f.hdri_strength,
-         "light": None, "camera": {"azimuth": az, "elevation": el, "roll": f.roll,
-                                   "focal_mm": f.focal_mm, "margin": f.margin}}
+         "light": None, "capture": capture,
+         "camera": {"azimuth": az, "elevation": el, "roll": f.roll, "focal_mm": f.focal_mm,
+                    "margin": f.margin}}
     size = (scene.render.resolution_x, scene.render.resolution_y)
     from ..nimble_addon import ground_truth as gt
 

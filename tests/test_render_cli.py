@@ -144,3 +144,36 @@ def test_render_grows_a_forearm_with_the_mesh_builder(tmp_path):
     """)
     assert data is not None and data["forearms"] == 1, data
     assert data["extent_mm"] > 140, data  # the exact reach is tests/test_forearm.py's
+
+
+def test_render_applies_the_capture_flags_like_the_batch(tmp_path, toy_official_folder):
+    from nimble_addon.png_io import read_png
+
+    common = ["--model", toy_official_folder, "--resolution", "48", "48", "--samples", "2",
+              "--builder", "mesh", "--annotate", "--seed", "5", "--hdri", "studio"]
+    plain, shot = tmp_path / "plain.png", tmp_path / "shot.png"
+    res = run_cli("render", "--out", plain, *common)
+    assert res.returncode == 0, res.stderr[-2000:]
+    table = {"dof_probability": 1, "f_stop": [2.8, 2.8], "noise_probability": 1,
+             "noise": [0.03, 0.03], "jpeg_probability": 1, "jpeg_quality": [60, 60],
+             "motion_blur_probability": 1}
+    res = run_cli("render", "--out", shot, "--capture", json.dumps(table), *common)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "capture f/2.8, noise 0.0300, JPEG q60, motion blur" in res.stdout
+    a = json.loads(plain.with_suffix(".json").read_text())
+    b = json.loads(shot.with_suffix(".json").read_text())
+    assert a["capture"] is None
+    c = b["capture"]
+    assert c["dof"]["f_stop"] == pytest.approx(2.8) and c["jpeg_quality"] == 60
+    assert c["noise"]["read"] == pytest.approx(0.03) and c["motion_blur"]["travel"] > 0
+    assert c["white_balance"] == 0.75 and len(c["white_balance_error"]) == 3
+    # the same hand and camera: the effects change the pixels, not the ground truth
+    assert a["keypoints_2d"] == b["keypoints_2d"]
+    pa = read_png(plain).astype(float)
+    pb = read_png(shot).astype(float)
+    assert pa.shape == pb.shape
+    # the noise: neighbouring pixels differ more than in the plain render
+    assert np.abs(np.diff(pb, axis=1)).mean() > 1.5 * np.abs(np.diff(pa, axis=1)).mean()
+    res = run_cli("render", "--out", tmp_path / "bad.png", "--capture", '{"jpeg": 1}', *common)
+    assert res.returncode == 2 and "unknown setting 'jpeg'" in res.stderr
+    assert not (tmp_path / "bad.png").exists()

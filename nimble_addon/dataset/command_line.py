@@ -87,6 +87,9 @@ def build_parser():
     r.add_argument("--blend", help="also save the scene as this .blend")
     r.add_argument("--forearm-mm", help="grow a forearm this long (mm, at least 20) from the "
                                         "wrist; needs --builder mesh")
+    r.add_argument("--capture", help="camera effects as JSON with a job's capture keys, e.g. "
+                                     "'{\"jpeg_probability\": 1, \"dof_probability\": 1}' "
+                                     "(over the preset's and the defaults; drawn from --seed)")
 
     b = sub.add_parser("batch", help="render a dataset job (JSON or TOML)")
     common(b, "dataset")

@@ -447,3 +447,19 @@ class Settings(Rule):
             except RuleError as exc:
                 raise RuleError(f"{k}: {exc}") from None
         return out
+
+    def from_text(self, text):
+        """A command-line word: the table as JSON (strict: no NaN or Infinity)."""
+        if not isinstance(text, str):
+            return text
+        import json
+
+        def refuse(name):
+            raise ValueError(f"{name} is not a JSON number")
+
+        try:
+            return json.loads(text, parse_constant=refuse)
+        except (ValueError, RecursionError):
+            if self.allow_off and text.strip().lower() in ("true", "false"):
+                return text.strip().lower() == "true"
+            self.fail(text, f"expected {self.text} as JSON, got {describe(text)}")

@@ -106,6 +106,9 @@ class RenderFlags:
     device: str = key("auto", _job("device"), doc="Cycles device")
     forearm_mm: float = key(0.0, _job("forearm_mm"),
                             doc="forearm grown from the wrist (mm; mesh builder), 0 = none")
+    capture: dict = key(None, _job("capture"),
+                        doc="camera effects as a job's capture table (JSON), over the "
+                            "preset's; drawn from --seed; none without it")
 
     def check(self):
         if Path(self.out).suffix.lower() != ".png":
