@@ -84,6 +84,7 @@ print(json.dumps({{"ok": True}}))
     jobs = {
         "occluded": dict(common, occluders={"probability": 1.0, "count": [2, 2]}),
         "plain": dict(common),
+        "map_behind": dict(common, background_kinds={"photo": 0}),
         "backdrop": dict(common, backgrounds=[str(d / "bg")], passes=[],
                          background_kinds={"hdri": 0, "photo": 0},
                          capture={"noise_probability": 1.0, "jpeg_probability": 1.0,
@@ -158,3 +159,20 @@ def test_background_image_behind_the_hand_and_capture_recorded(scene_jobs):
     rgb = _png_rgb(outs["backdrop"] / "000000.png")
     corners = np.concatenate([rgb[:3, :3].reshape(-1, 3), rgb[-3:, -3:].reshape(-1, 3)])
     assert (corners[:, 0] > 2 * corners[:, 1]).mean() > 0.8  # red, not the grey map
+
+
+def test_a_photo_behind_the_hand_leaves_masks_and_keypoints_alone(scene_jobs):
+    outs = scene_jobs[0]
+    kinds = []
+    for sid in ("000000", "000001"):
+        photo = json.loads((outs["plain"] / f"{sid}.json").read_text())
+        hdri = json.loads((outs["map_behind"] / f"{sid}.json").read_text())
+        assert hdri["background"] == {"kind": "hdri"}
+        kinds.append(photo["background"]["kind"])
+        assert photo["keypoints_2d"] == hdri["keypoints_2d"]
+        assert photo["keypoints_visible"] == hdri["keypoints_visible"]
+        a = _read_index(outs["plain"] / f"{sid}.exr")
+        b = _read_index(outs["map_behind"] / f"{sid}.exr")
+        assert (a == b).mean() > 0.995  # the same hand pixels (a few noisy edge samples)
+        assert (a[b == 0] == 0).mean() > 0.99  # nothing of the photo in the index pass
+    assert "photo" in kinds  # the default shows a shipped photo (with this seed, at least once)
