@@ -89,6 +89,15 @@ def draw_capture(rng, spec):
     return out
 
 
+def capture_summary(c):
+    """One line naming the effects of a drawn capture (``draw_capture``)."""
+    return ", ".join([
+        f"f/{c['dof']['f_stop']:.1f}" if c.get("dof") else "no depth of field",
+        f"noise {c['noise']['read']:.4f}" if c.get("noise") else "no noise",
+        f"JPEG q{c['jpeg_quality']}" if c.get("jpeg_quality") else "no JPEG",
+        "motion blur" if c.get("motion_blur") else "no motion blur"])
+
+
 def srgb_to_linear(x):
     x = np.asarray(x, dtype=np.float64)
     return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..nimble_addon import dataset as ds
+from ..nimble_addon.capture import capture_summary
 from ..nimble_addon import hdri
 from ..nimble_addon.dataset.command_line import (
     PROG,
@@ -149,7 +150,7 @@ def cmd_render(a):
         ds.atomic_write_with(out, lambda p: _save_png(scene, p))
     print(f"{PROG}: wrote {out} ({scene.render.resolution_x}x{scene.render.resolution_y}, "
           f"{scene.cycles.samples} samples, {dt:.1f} s, builder {hand.builder})"
-          + (f"; capture {_capture_summary(c)}" if capture is not None else ""), flush=True)
+          + (f"; capture {capture_summary(c)}" if capture is not None else ""), flush=True)
     if f.annotate:
         _write_annotation(f, scene, hand, out, pose_aa, az, el, capture)
     if f.blend:
@@ -172,14 +173,6 @@ def _draw_capture(f):
     table = {**cap.CAPTURE_DEFAULTS, **(ds.parse_preset(data, where=data["name"]).capture or {}),
              **f.capture}
     return cap.draw_capture(np.random.default_rng([f.seed or 0, 1]), table)
-
-
-def _capture_summary(c):
-    parts = [f"f/{c['dof']['f_stop']:.1f}" if c.get("dof") else "no depth of field",
-             f"noise {c['noise']['read']:.4f}" if c.get("noise") else "no noise",
-             f"JPEG q{c['jpeg_quality']}" if c.get("jpeg_quality") else "no JPEG",
-             "motion blur" if c.get("motion_blur") else "no motion blur"]
-    return ", ".join(parts)
 
 
 def _write_annotation(f, scene, hand, out, pose_aa, az, el, capture=None):
