@@ -293,6 +293,9 @@ class BatchRenderer:
         rworld.setup_world(scene, s["hdri"], s["hdri_rotation"], s["hdri_strength"],
                            white_balance=cap.get("white_balance", 0.0),
                            gain_error=cap.get("white_balance_error"), dirs=self.hdri_dirs)
+        # The exposure pre-pass sees the map behind the hand, never the last sample's photo
+        # (its edge pixels would otherwise depend on the order the samples are rendered in).
+        rworld.set_backdrop(scene, None)
         pts = (np.concatenate([hand.skin_points_world() for hand in self.hands])
                if frame is None else self._sequence_points(s))
         centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
