@@ -86,7 +86,7 @@ def build_parser():
                    help="cloth wrinkles on the skin, simulated before rendering (rig builder)")
     r.add_argument("--blend", help="also save the scene as this .blend")
     r.add_argument("--forearm-mm", help="grow a forearm this long (mm, at least 20) from the "
-                                        "wrist; needs --builder mesh")
+                                        "wrist")
     r.add_argument("--capture", help="camera effects as JSON with a job's capture keys, e.g. "
                                      "'{\"jpeg_probability\": 1, \"dof_probability\": 1}' "
                                      "(over the preset's and the defaults; drawn from --seed)")
