@@ -16,14 +16,14 @@ import bpy
 from ..nimble_addon import capture as cap
 from ..nimble_addon import dataset as ds
 from ..nimble_addon import exr_passes
-
-_skin_mask = cap.skin_mask
+from ..nimble_addon.pass_index import skin_mask
+from . import world as rworld
 
 
 def read_layers(path):
     """{"combined" (H, W, 3), "albedo" (H, W, 3) or None, "index" (H, W)} from a multilayer
     EXR that Blender wrote (top row first)."""
-    import OpenEXR
+    import OpenEXR  # deferred: only EXR passes need it (not in a stock Blender)
 
     if bpy.app.version < (5, 0, 0):  # Blender 4.x writes one part: rewrite it as 5.x does
         exr_passes.to_pass_parts(path)
@@ -91,7 +91,7 @@ def prepass(scene, out_path, pixels=64, samples=8):
     finally:
         tmp.unlink(missing_ok=True)
         _restore(scene, saved)
-    mask = _skin_mask(layers["index"])
+    mask = skin_mask(layers["index"])
     lum = cap.mean_luminance(layers["combined"], mask)
     albedo = cap.mean_luminance(layers["albedo"], mask) if layers["albedo"] is not None \
         else float("nan")
@@ -100,8 +100,6 @@ def prepass(scene, out_path, pixels=64, samples=8):
 
 def scale_light(scene, factor, light_name):
     """Multiply the world's Background strength and the extra light's power by ``factor``."""
-    from . import world as rworld
-
     rworld.set_background_strength(scene, rworld.background_strength(scene) * factor)
     obj = scene.objects.get(light_name)
     if obj is not None and not obj.hide_render:
@@ -156,5 +154,5 @@ def read_hand_luminance(exr_path):
     layers = read_layers(exr_path)
     if layers["index"] is None or layers["combined"] is None:
         return float("nan"), 0
-    mask = _skin_mask(layers["index"])
+    mask = skin_mask(layers["index"])
     return cap.mean_luminance(layers["combined"], mask), int(mask.sum())

@@ -22,11 +22,14 @@ import numpy as np
 
 from ..nimble_addon import forearm as core
 from ..nimble_addon.colour import srgb_to_linear
+from ..nimble_addon.pass_index import FOREARM_MATERIAL, TISSUE_INDEX
 from ..rig import forearm as rig_forearm
 from ..rig.models import get_model
+from ..rig.side import axes as side_axes
+from .material import find_skin_material
 
-FOREARM_OBJECT_INDEX = rig_forearm.OBJECT_PASS_INDEX
-FOREARM_PASS_INDEX = 210
+FOREARM_OBJECT_INDEX = TISSUE_INDEX["forearm"]
+FOREARM_PASS_INDEX = FOREARM_MATERIAL
 STUMP_GROUP = "NIMBLE stump"
 FADE_ATTR = rig_forearm.FADE_ATTR
 COLOUR_ATTR = rig_forearm.COLOUR_ATTR
@@ -257,8 +260,6 @@ def _rig_layout(arm, obj, model):
 def texture_rig_forearm(obj, skin_obj, model, arm):
     """``rig.forearm``'s material hook: the skin-continuing material (a copy of the hand's PCA
     skin, sharing its images) and the wrist colour for the hand's α."""
-    from .material import find_skin_material
-
     skin_mat = find_skin_material(skin_obj)
     if skin_mat is None:
         return
@@ -272,8 +273,6 @@ def texture_rig_forearm(obj, skin_obj, model, arm):
 def refresh_rig_forearm(arm):
     """After a rig hand's skin material was rebuilt: its subsurface fades at the seam again
     and the forearm's wrist colour follows the hand's α."""
-    from .material import find_skin_material
-
     skin_mat = find_skin_material(rig_forearm.skin_of(arm))
     if skin_mat is not None and rig_forearm.forearm_of(arm) is not None:
         damp_seam_subsurface(skin_mat)
@@ -299,8 +298,7 @@ class RigForearm:
         self.obj = rig_forearm.forearm_of(arm)
         self.layout = _rig_layout(arm, self.obj, model)
         skin = rig_forearm.skin_of(arm)
-        self.mask = None if skin is None else skin.modifiers.get(rig_forearm.STUMP_MODIFIER)
-        from .material import find_skin_material
+        self.skin = skin
 
         skin_mat = find_skin_material(skin)
         if skin_mat is not None:  # (a rebuilt skin material loses the damping)
@@ -310,9 +308,15 @@ class RigForearm:
         set_forearm_colour(self.obj.data, self.model, self.layout, alpha)
 
     def set_visible(self, visible):
+        """Show or hide the forearm; the skin's stump faces go out or back in with it (views
+        without the forearm show the closed hand)."""
         self.obj.hide_render = self.obj.hide_viewport = not visible
-        if self.mask is not None:
-            self.mask.show_render = self.mask.show_viewport = bool(visible)
+        if self.skin is None:
+            return
+        if visible:
+            rig_forearm.hide_stump(self.skin.data, self.layout)
+        else:
+            rig_forearm.show_stump(self.skin.data, self.model, side_axes(self.arm))
 
     def update(self, out, beta):
         """Nothing to do: the rig's shape keys and bones pose the forearm."""

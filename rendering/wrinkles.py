@@ -28,11 +28,14 @@ What is added (all named here, nothing else is touched):
 import numpy as np
 
 import bpy
+from mathutils.bvhtree import BVHTree
 
 from ..nimble_addon import MUSCLE_GROUP_NAMES
 from ..nimble_addon import wrinkle_weights as ww
+from ..nimble_addon.armature import skin_faces
 from ..nimble_addon.constants import BONE_HEAD_JOINT, BONE_TAIL_JOINT, blender_to_model
-from ..rig.forearm import keep_stump_last
+from ..rig.forearm import stump_hidden
+from ..rig.models import get_model
 from ..rig.side import axes, bone_names
 from ..rig.util import hand_meshes
 from .wrinkle_nodes import (
@@ -220,8 +223,17 @@ def compute_pin_weights(arm, floor=ww.PIN_FLOOR):
     skin = skin_of(arm)
     v = to_model(rest_skin(arm, skin), arm)
     joints = to_model(rest_joints(arm), arm)
-    return ww.pin_weights(v, _faces(skin.data), joints, _surface_mask(skin), _palmar_points(arm),
-                          floor=floor)
+    return ww.pin_weights(v, _whole_skin_faces(arm, skin), joints, _surface_mask(skin),
+                          _palmar_points(arm), floor=floor)
+
+
+def _whole_skin_faces(arm, skin):
+    """(F, 3) the skin's faces including the stump's (out of the mesh while the hand has a
+    forearm), so the pin map does not depend on the forearm."""
+    model = get_model(arm.nimble.model_path)
+    if stump_hidden(skin.data, model):
+        return skin_faces(model, axes(arm))[0]
+    return _faces(skin.data)
 
 
 def _rest_co(obj):
@@ -373,7 +385,6 @@ def enable_wrinkles(arm, pin_weights=None, frame_start=None, frame_end=None,
     pc = mod.point_cache
     pc.frame_start = int(scene.frame_start if frame_start is None else frame_start)
     pc.frame_end = int(scene.frame_end if frame_end is None else frame_end)
-    keep_stump_last(skin)  # the forearm's stump faces go after the cloth (same vertices)
     skin.update_tag()
     return mod
 
@@ -453,8 +464,6 @@ def evaluated_co(obj, depsgraph=None):
 
 def surface_distances(points, surface_co, faces):
     """(M,) distances from points to the triangle surface (surface_co, faces), same units."""
-    from mathutils.bvhtree import BVHTree
-
     tree = BVHTree.FromPolygons(np.asarray(surface_co).tolist(), np.asarray(faces).tolist())
     return np.array([tree.find_nearest(p)[3] for p in np.asarray(points)], dtype=np.float64)
 
@@ -466,10 +475,13 @@ def compare(arm, plain, cloth, region=None):
     meshes = hand_meshes(arm)
     skin = meshes["skin"]
     faces = _faces(skin.data)
-    surf = _surface_mask(skin)
-    if surf is None:
-        surf = np.zeros(len(plain), dtype=bool)
-        surf[faces.ravel()] = True
+    # the surface: vertices in a face (with a forearm the stump's vertices are in none) and,
+    # when the mesh says so, on the outside
+    surf = np.zeros(len(plain), dtype=bool)
+    surf[faces.ravel()] = True
+    outside = _surface_mask(skin)
+    if outside is not None:
+        surf &= outside
     if region is None:
         region = ww.purlicue_region(to_model(rest_skin(arm, skin), arm),
                                     to_model(rest_joints(arm), arm))

@@ -8,6 +8,7 @@ import bpy
 
 from ..nimble_addon.armature import (
     beta_key_name,
+    corner_uv,
     corrective_columns,
     corrective_name,
     feature_coefficients,
@@ -24,7 +25,7 @@ from ..nimble_addon.constants import (
 )
 from ..nimble_addon.constants import TISSUES as MODEL_TISSUE_ORDER  # the vertex order
 from ..nimble_addon.forearm import forearm_length
-from ..nimble_addon.handedness import mirror_blender
+from ..nimble_addon.handedness import check_side, mirror_blender
 from ..nimble_addon.mesh import outward_faces
 from . import collision
 from . import forearm as forearm_mod
@@ -84,8 +85,6 @@ def add_hand(context, model_path="", tissues=TISSUES, name="NIMBLE Hand", side="
     tissues = tuple(t for t in TISSUES if t in {str(x).lower() for x in tissues})
     if not tissues:
         raise ValueError("tissues: choose at least one of 'skin', 'muscle', 'bone'")
-    from ..nimble_addon.handedness import check_side
-
     side = check_side(side)
     forearm_mm = forearm_length(forearm_mm)
     data = get_rig_data(model_path)  # raises before anything is created
@@ -248,13 +247,9 @@ def _tissue_materials(arm, model, tissue, me, faces, flipped, weights, created):
     surf = np.asarray(model.skin_v_surface_mask, dtype=bool)
     sattr = me.attributes.new("nimble_surface", "BOOLEAN", "POINT")
     sattr.data.foreach_set("value", surf.tolist())
-    if model.skin_uv is not None and model.skin_uv_f is not None \
-            and len(model.skin_uv_f) == len(faces):
-        uv = me.uv_layers.new(name="UVMap")
-        uv_f = np.asarray(model.skin_uv_f, dtype=np.int64).copy()
-        uv_f[flipped] = uv_f[flipped][:, ::-1]
-        loops_uv = np.asarray(model.skin_uv, dtype=np.float32)[uv_f]
-        uv.data.foreach_set("uv", loops_uv.ravel())
+    loops_uv = corner_uv(model, flipped)
+    if loops_uv is not None:
+        me.uv_layers.new(name="UVMap").data.foreach_set("uv", loops_uv.ravel())
 
 
 def _shape_keys(arm, obj, tissue, co, tpl, sl):
