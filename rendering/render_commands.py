@@ -19,6 +19,7 @@ from ..nimble_addon.dataset.command_line import PROG, CliError, hand_parameters,
 from ..nimble_addon.dataset.selection import selected_indices
 from ..nimble_addon.distributed import workers as dworkers
 from . import camera as rcam
+from . import capture_post
 from . import devices
 from . import presets as rpresets
 from . import workers as rworkers
@@ -125,8 +126,6 @@ def cmd_render(a):
     dt = time.perf_counter() - t0
     out.parent.mkdir(parents=True, exist_ok=True)
     if c.get("noise") or c.get("jpeg_quality"):
-        from . import capture_post
-
         ds.atomic_write_with(out, lambda p: capture_post.save(scene, p, c, _save_png))
     else:
         ds.atomic_write_with(out, lambda p: _save_png(scene, p))
