@@ -17,6 +17,7 @@ import numpy as np
 import bpy
 
 from ..nimble_addon import ModelNotFoundError
+from ..nimble_addon import backgrounds as nbg
 from ..nimble_addon import dataset as ds
 from ..nimble_addon import exr_passes
 from ..nimble_addon import ground_truth as gt
@@ -156,6 +157,8 @@ class BatchRenderer:
         self.hdri_names = sorted(self.hdri_kinds)
         self.capture = effective_capture(job)
         self.backgrounds = rworld.backdrop_images(job.backgrounds)
+        self.photos = nbg.shipped()
+        self.photo_info = nbg.catalogue()
         self.poses = PoseSource(model, job.pose_source, job.pose_noise, job.pose_file or None,
                                 job.pose_check)
         if self.poses.unchecked_reason:
@@ -281,7 +284,7 @@ class BatchRenderer:
         t_render = time.perf_counter()
         exposure, occ_objs = self._meter(s, sid, occ_objs)
         meter_s = time.perf_counter() - t_render
-        self._set_background(s)
+        self._set_background(s, exposure, cap, pts)
         passes = job.exr_passes()
         exr_tmp, render_s = self._render(sid, passes, exposure, claim)
         render_s += meter_s
@@ -335,7 +338,7 @@ class BatchRenderer:
         """The sample (a frame's, with its own id) drawn and its hands posed ->
         (sample, the sample's id)."""
         s = ds.draw_sample(self.job, index, self.hdri_names, self.hdri_kinds, self.poses,
-                           self.capture, len(self.backgrounds))
+                           self.capture, (len(self.photos), len(self.backgrounds)))
         sample_id = s["id"]
         if frame is not None:
             s = dict(s, id=seq.frame_id(sample_id, frame))
@@ -352,6 +355,9 @@ class BatchRenderer:
         rworld.setup_world(scene, s["hdri"], s["hdri_rotation"], s["hdri_strength"],
                            white_balance=cap.get("white_balance", 0.0),
                            gain_error=cap.get("white_balance_error"), dirs=self.hdri_dirs)
+        # The exposure pre-pass sees the map behind the hand, never the last sample's photo
+        # (its edge pixels would otherwise depend on the order the samples are rendered in).
+        rworld.set_backdrop(scene, None)
         pts = (np.concatenate([hand.skin_points_world() for hand in self.hands])
                if frame is None else self._sequence_points(s))
         centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
@@ -388,16 +394,48 @@ class BatchRenderer:
                 bpy.data.objects.remove(o)
         return exposure, kept
 
-    def _set_background(self, s):
-        """The sample's background photo behind the hand (or none)."""
-        bg = s["background"]
-        if bg is not None:
-            # The photo's mid-grey lands where the meter put the hand's grey card.
-            key = s["exposure"]["key"] if s["exposure"] else 0.18
-            bg = dict(bg, path=str(self.backgrounds[bg["image"]]),
-                      strength=bg["brightness"] * key / 0.18)
-            s["background"] = {**bg, "file": bg["path"]}
-        rworld.set_backdrop(self.scene, bg)
+    def _set_background(self, s, exposure, cap, pts):
+        """Show the sample's background (``backgrounds.draw_background``; None = the HDRI)
+        behind the hand: cropped to the frame, defocused as the camera would (its f-stop, or
+        NO_DOF_F_STOP without depth of field, the background ``distance_ratio`` × the hand's
+        distance away), with the camera's white-balance error, and as bright as
+        ``luminance_ratio`` × the hand's metered luminance; its annotation goes into
+        ``s["background"]``. pts (N, 3): the hands' skin points (their centre is focused)."""
+        scene, bg = self.scene, s["background"]
+        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        if bg is None:
+            rworld.set_backdrop(scene, None)
+            s["background"] = {"kind": "hdri"}
+            return
+        if bg["kind"] == "photo":
+            name, path = self.photos[bg["image"]]
+            info = self.photo_info[name]
+            record = {"kind": "photo", "name": name, "file": f"backgrounds/{info['file']}",
+                      "author": info["author"], "licence": info["licence"],
+                      "source": info["source"]}
+        else:
+            path = self.backgrounds[bg["image"]]
+            record = {"kind": "user", "file": str(path)}
+        r = scene.render
+        size = (int(r.resolution_x * r.resolution_percentage / 100),
+                int(r.resolution_y * r.resolution_percentage / 100))
+        cam = scene.camera
+        m = np.array(cam.matrix_world)
+        focus = float(max((np.asarray(centre) - m[:3, 3]) @ -m[:3, 2], 1e-3))
+        f_stop = cap["dof"]["f_stop"] if cap.get("dof") else nbg.NO_DOF_F_STOP
+        sensor_px = size[1] if cam.data.sensor_fit == "VERTICAL" else (
+            size[0] if cam.data.sensor_fit == "HORIZONTAL" else max(size))
+        sigma = nbg.defocus_sigma_px(cam.data.lens, f_stop, focus, bg["distance_ratio"],
+                                     cam.data.sensor_width, sensor_px)
+        reference = (exposure["target"] if exposure and exposure.get("metered")
+                     else nbg.REFERENCE_LUMINANCE)
+        rgb, info = nbg.compose(rworld.linear_pixels(path), size, bg, reference, sigma,
+                                cap.get("white_balance_error"))
+        rworld.set_backdrop(scene, rgb)
+        s["background"] = {**record, "zoom": bg["zoom"], "centre": bg["centre"],
+                           "luminance_ratio": bg["luminance_ratio"],
+                           "distance_ratio": bg["distance_ratio"], "focus_m": round(focus, 4),
+                           "f_stop": round(float(f_stop), 3), **info}
 
     def _render(self, sid, passes, exposure, claim):
         """Render the sample (wrinkles baked first); the hand's luminance goes into
@@ -467,7 +505,9 @@ class BatchRenderer:
             self.model, [(h.output, h.matrix_world()) for h in self.hands], K, w2c, size)
         for rec, h in zip(records, s["hands"]):
             rec.update({k: h[k] for k in ("theta", "beta", "alpha", "root_rotation", "offset",
-                                          "person")})
+                                          "person", "pose")})
+            if h.get("pose_aa") is not None:
+                rec["pose_aa"] = h["pose_aa"]
             rec["object_pass_index"] = pidx.hand_object_indices(rec["hand_index"])
             if frame is not None:
                 rec["pose_aa"] = self.trajectories(s)[rec["hand_index"]][frame]
