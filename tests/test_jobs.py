@@ -276,6 +276,12 @@ def test_presets_are_validated_like_jobs(tmp_path, change, words):
         ds.parse_preset(ds.read_table(p, "preset file"), where=p)
 
 
+def test_a_replaced_key_names_its_replacement():
+    with pytest.raises(ds.JobError, match="'background_probability' is replaced by "
+                                          "'background_kinds'"):
+        ds.parse_job({"samples": 1, "background_probability": 0.5})
+
+
 def test_shipped_presets_pass_their_rules():
     for p in (Path(__file__).resolve().parents[1] / "render_presets").glob("*.json"):
         preset = ds.parse_preset(ds.read_table(p, "preset file"), where=p)

@@ -54,6 +54,13 @@ def default_of(cls, name):
     raise KeyError(name)
 
 
+#: Keys that earlier releases accepted, and what a job says instead.
+REPLACED_KEYS = {
+    "background_probability": "'background_kinds' (weights of 'hdri', 'photo' and 'user' "
+                              "backgrounds, e.g. {\"hdri\": 1, \"user\": 3})",
+}
+
+
 def parse(cls, data, where="<dict>", context=None, text=False, spell=None, **extra):
     """Validate the mapping ``data`` against the declaration of ``cls`` -> ``cls(...)``.
 
@@ -69,7 +76,9 @@ def parse(cls, data, where="<dict>", context=None, text=False, spell=None, **ext
     names = [f.name for f in spec]
     unknown = sorted(str(k) for k in data if k not in names)
     if unknown:
-        raise JobError(f"{where}: unknown key(s) {unknown}; known keys: {sorted(names)}")
+        hints = "".join(f"; {k!r} is replaced by {REPLACED_KEYS[k]}"
+                        for k in unknown if k in REPLACED_KEYS)
+        raise JobError(f"{where}: unknown key(s) {unknown}{hints}; known keys: {sorted(names)}")
     values = {}
     for f in spec:
         if f.name in data:
