@@ -16,6 +16,7 @@ import numpy as np
 from ..nimble_addon import hair as core
 from ..nimble_addon.constants import MM_TO_BLENDER
 from ..rig.models import get_model
+from ..rig.nodes import node_tree
 from ..rig.util import hand_meshes
 
 HAIR_GROUP = "nimble_hair"
@@ -33,8 +34,7 @@ def has_hair(skin):
 
 def _hair_material(name):
     mat = bpy.data.materials.new(name)
-    mat.use_nodes = True
-    nt = mat.node_tree
+    nt = node_tree(mat)
     nt.nodes.clear()
     bsdf = nt.nodes.new("ShaderNodeBsdfHairPrincipled")
     bsdf.name = "hair"

@@ -44,6 +44,7 @@ from ..nimble_addon.texture_pixels import delta_pixels, rgba_basis, to_blender_p
 from ..rig import hand
 from ..rig.models import get_model
 from ..rig.nodes import new_node as _node
+from ..rig.nodes import node_tree
 from ..rig.util import hand_meshes
 from . import hair as rhair
 
@@ -168,8 +169,7 @@ def build_skin_material(model, name, uv_map="UVMap", alpha=None, mat=None, pack=
     in place (keeps the slots that use it). Returns the material."""
     if mat is None:
         mat = bpy.data.materials.new(name)
-    mat.use_nodes = True
-    nt = mat.node_tree
+    nt = node_tree(mat)
     nt.nodes.clear()
     mat["nimble_skin"] = True
     out = _node(nt, "ShaderNodeOutputMaterial", "Output", (1400, 0))
@@ -288,8 +288,7 @@ def set_skin_alpha(mat, model, alpha, exact=False):
 
 # --------------------------------------------------------------------------- bone, muscle
 def _tissue_bsdf(mat, srgb, roughness, specular, ss_weight, ss_radius_mm, pass_index):
-    mat.use_nodes = True
-    nt = mat.node_tree
+    nt = node_tree(mat)
     bsdf = nt.nodes.get("Principled BSDF")
     if bsdf is None:
         nt.nodes.clear()

@@ -13,6 +13,7 @@ from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
 from ..nimble_addon.pass_index import OCCLUDER_INDEX
+from ..rig.nodes import node_tree
 
 COLLECTION = "NIMBLE Occluders"
 _MAKERS = {
@@ -49,8 +50,7 @@ def _collection(scene):
 def _material(i, spec):
     name = f"NIMBLE Occluder {i}"
     mat = bpy.data.materials.get(name) or bpy.data.materials.new(name)
-    mat.use_nodes = True
-    nt = mat.node_tree
+    nt = node_tree(mat)
     bsdf = nt.nodes.get("Principled BSDF")
     if nt.nodes.get("NIMBLE Noise") is None:
         noise = nt.nodes.new("ShaderNodeTexNoise")

@@ -21,6 +21,7 @@ import bpy
 from ..nimble_addon import capture, lighting
 from ..nimble_addon import hdri as nimble_hdri
 from ..nimble_addon.hdri import HDRI_SUFFIXES, HdriError
+from ..rig.nodes import node_tree
 
 WORLD_NAME = "NIMBLE World"
 
@@ -243,8 +244,7 @@ def setup_world(scene, name="studio", rotation_deg=0.0, strength=1.0, white_bala
     gain_error (3,): the camera's white-balance error, multiplied in. Returns the world."""
     path, base = hdri_path(name, dirs)
     world = bpy.data.worlds.get(WORLD_NAME) or bpy.data.worlds.new(WORLD_NAME)
-    world.use_nodes = True
-    nt = world.node_tree
+    nt = node_tree(world)
     env = nt.nodes.get("NIMBLE Environment")
     if env is None or nt.nodes.get("NIMBLE Backdrop Mix") is None:
         env = _build_nodes(nt)

@@ -3,6 +3,14 @@
 import bpy
 
 
+def node_tree(idblock):
+    """The node tree of a material or world, switched on where Blender has the switch (4.x;
+    5.0 data-blocks always use their tree and deprecate ``use_nodes``)."""
+    if bpy.app.version < (5, 0, 0):
+        idblock.use_nodes = True
+    return idblock.node_tree
+
+
 def new_node(nt, kind, name=None, location=(0, 0), **props):
     """A node of type ``kind`` in tree ``nt``, named and labelled ``name``, with ``props`` set."""
     n = nt.nodes.new(kind)

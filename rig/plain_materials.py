@@ -6,14 +6,14 @@ import zlib
 
 import bpy
 
+from .nodes import node_tree
+
 SKIN_COLOR = (0.80, 0.57, 0.47, 1.0)
 
 
 def _principled(mat, color, roughness=0.5):
     mat.diffuse_color = color
-    if not mat.node_tree:
-        mat.use_nodes = True  # Blender < 5 (5.0 materials always have node trees)
-    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    bsdf = node_tree(mat).nodes.get("Principled BSDF")
     if bsdf is not None:
         bsdf.inputs["Base Color"].default_value = color
         bsdf.inputs["Roughness"].default_value = roughness
