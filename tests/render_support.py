@@ -8,6 +8,10 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
+
+from nimble_addon.png_io import read_png, write_png
+
 ROOT = Path(__file__).resolve().parents[1]
 RUN_CLI = ROOT / "rendering" / "run_cli.py"
 
@@ -52,3 +56,15 @@ def run_cli(*args, timeout=600):
     """``python rendering/run_cli.py args...`` (the plain-Python form of the CLI)."""
     return subprocess.run(["nice", "-n", "5", sys.executable, str(RUN_CLI), *map(str, args)],
                           capture_output=True, text=True, timeout=timeout, env=_env())
+
+
+def png_rgb(path):
+    """(H, W, 3) float in [0, 1] of an 8-bit PNG (a render), top row first."""
+    return read_png(path)[..., :3] / 255.0
+
+
+def write_solid_png(path, rgb, size):
+    """A PNG of one colour ``rgb`` (3 floats in [0, 1]) and ``size`` (width, height)."""
+    w, h = size
+    colour = np.rint(np.clip(rgb, 0.0, 1.0) * 255).astype(np.uint8)
+    write_png(path, np.broadcast_to(colour, (h, w, 3)).copy())

@@ -14,7 +14,7 @@ from nimble_addon import backgrounds as nbg
 from nimble_addon import dataset as ds
 from nimble_addon.capture import LUMINANCE
 
-from render_support import ROOT, run_blender, run_cli
+from render_support import ROOT, png_rgb, run_cli, write_solid_png
 
 LICENCES = ("CC0-1.0", "public domain", "CC-BY-4.0", "CC-BY-SA-3.0", "CC-BY-SA-4.0", "GPL-2+",
             "LGPL-3.0")
@@ -144,34 +144,11 @@ def _seed_with_both_kinds(n_samples, n_photo):
     raise AssertionError("no seed mixes both kinds")
 
 
-def _png_rgb(path):
-    code = f"""
-import numpy as np
-img = bpy.data.images.load({str(path)!r})
-w, h = img.size
-px = np.empty(w * h * img.channels, np.float32)
-img.pixels.foreach_get(px)
-print(json.dumps(px.reshape(h, w, img.channels)[::-1, :, :3].tolist()))
-"""
-    res, data = run_blender(code)
-    assert data is not None, res.stderr[-2000:]
-    return np.asarray(data)
-
-
 @pytest.fixture(scope="module")
 def background_jobs(toy_official_folder, tmp_path_factory):
     d = tmp_path_factory.mktemp("bg")
     (d / "mine").mkdir()
-    code = f"""
-img = bpy.data.images.new("bg", 60, 40)
-img.pixels.foreach_set([0.05, 0.05, 0.9, 1.0] * (60 * 40))
-img.filepath_raw = {str(d / 'mine' / 'blue.png')!r}
-img.file_format = "PNG"
-img.save()
-print(json.dumps({{"ok": True}}))
-"""
-    res, data = run_blender(code)
-    assert data, res.stderr[-2000:]
+    write_solid_png(d / "mine" / "blue.png", (0.05, 0.05, 0.9), (60, 40))
     seed, kinds = _seed_with_both_kinds(3, len(nbg.shipped()))
     jobs = {
         "default": dict(BASE, samples=3, seed=seed, model=str(toy_official_folder)),
@@ -212,6 +189,6 @@ def test_a_users_background_folder_still_works(background_jobs):
     outs = background_jobs[0]
     bg = json.loads((outs["mine"] / "000000.json").read_text())["background"]
     assert bg["kind"] == "user" and bg["file"].endswith("blue.png")
-    rgb = _png_rgb(outs["mine"] / "000000.png")
+    rgb = png_rgb(outs["mine"] / "000000.png")
     corners = np.concatenate([rgb[:3, :3].reshape(-1, 3), rgb[-3:, -3:].reshape(-1, 3)])
     assert (corners[:, 2] > 2 * corners[:, 0]).mean() > 0.8  # blue, not the map

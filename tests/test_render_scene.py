@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from render_support import ROOT, run_blender, run_cli
+from render_support import ROOT, png_rgb, run_cli, write_solid_png
 
 BASE = {"samples": 2, "seed": 4, "preset": "preview", "resolution": [48, 48],
         "cycles_samples": 2, "passes": ["tissue_index"],
@@ -48,37 +48,13 @@ def _read_index(exr):
     raise AssertionError("no Object Index layer")
 
 
-def _png_rgb(path):
-    code = f"""
-import numpy as np
-img = bpy.data.images.load({str(path)!r})
-w, h = img.size
-px = np.empty(w * h * img.channels, np.float32)
-img.pixels.foreach_get(px)
-px = px.reshape(h, w, img.channels)[::-1, :, :3]
-print(json.dumps(px.tolist()))
-"""
-    res, data = run_blender(code)
-    assert data is not None, res.stderr[-2000:]
-    return np.asarray(data)
-
-
 @pytest.fixture(scope="module")
 def scene_jobs(toy_official_folder, tmp_path_factory):
     d = tmp_path_factory.mktemp("scene")
     (d / "maps").mkdir()
     _write_exr(d / "maps" / "grey_sky.exr")
     (d / "bg").mkdir()
-    code = f"""
-img = bpy.data.images.new("bg", 64, 40)
-img.pixels.foreach_set([0.9, 0.05, 0.05, 1.0] * (64 * 40))
-img.filepath_raw = {str(d / 'bg' / 'red.png')!r}
-img.file_format = "PNG"
-img.save()
-print(json.dumps({{"ok": True}}))
-"""
-    res, data = run_blender(code)
-    assert data, res.stderr[-2000:]
+    write_solid_png(d / "bg" / "red.png", (0.9, 0.05, 0.05), (64, 40))
     common = dict(BASE, model=str(toy_official_folder), hdri_dirs=[str(d / "maps")],
                   hdris=["maps/grey_sky"])
     jobs = {
@@ -156,7 +132,7 @@ def test_background_image_behind_the_hand_and_capture_recorded(scene_jobs):
     # Motion blur is centred on the annotated hand: the keypoints are those without it.
     plain = json.loads((outs["plain"] / "000000.json").read_text())
     np.testing.assert_allclose(ann["keypoints_2d"], plain["keypoints_2d"], atol=1e-6)
-    rgb = _png_rgb(outs["backdrop"] / "000000.png")
+    rgb = png_rgb(outs["backdrop"] / "000000.png")
     corners = np.concatenate([rgb[:3, :3].reshape(-1, 3), rgb[-3:, -3:].reshape(-1, 3)])
     assert (corners[:, 0] > 2 * corners[:, 1]).mean() > 0.8  # red, not the grey map
 
