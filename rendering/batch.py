@@ -120,17 +120,6 @@ def _save_png(scene, path):
     bpy.data.images["Render Result"].save_render(filepath=str(path), scene=scene)
 
 
-def _exr_settings(scene):
-    s = scene.render.image_settings
-    if hasattr(s, "media_type"):
-        s.media_type = "MULTI_LAYER_IMAGE"
-        s.file_format = "OPEN_EXR_MULTILAYER"
-    else:
-        s.file_format = "OPEN_EXR_MULTILAYER"
-    s.color_depth = "32"
-    s.exr_codec = "ZIP"
-
-
 class BatchRenderer:
     """Holds the scene for a job; ``render_sample(index)`` renders and writes one sample."""
 
@@ -449,7 +438,7 @@ class BatchRenderer:
             scene.view_layers[0].use_pass_object_index = True
         if passes or measure:
             exr_tmp = ds.temp_path(self.out / f"{sid}.exr")
-            _exr_settings(scene)
+            rexp.use_multilayer_exr(scene)
             scene.render.filepath = str(exr_tmp)
             scene.render.use_file_extension = False
         wrinkle_bake.bake_before_render(scene)  # no-op unless a hand has wrinkles on
@@ -549,7 +538,7 @@ class BatchRenderer:
             for hand, view in zip(self.hands, views):
                 if view != "skin":
                     hand.set_view("skin")
-            _exr_settings(scene)
+            rexp.use_multilayer_exr(scene)
             scene.render.use_file_extension = False
             for k, hand in enumerate(self.hands):
                 layer = f"hand{k}." if k else ""

@@ -58,7 +58,8 @@ def _restore(scene, saved):
             setattr(target, k, v)
 
 
-def _exr(scene):
+def use_multilayer_exr(scene):
+    """Render output: 32-bit multilayer EXR, ZIP (``media_type`` exists from Blender 5.0)."""
     s = scene.render.image_settings
     if hasattr(s, "media_type"):
         s.media_type = "MULTI_LAYER_IMAGE"
@@ -83,7 +84,7 @@ def prepass(scene, out_path, pixels=64, samples=8):
         vl = scene.view_layers[0]
         vl.use_pass_object_index = True
         vl.use_pass_diffuse_color = True
-        _exr(scene)
+        use_multilayer_exr(scene)
         r.filepath = str(tmp)
         r.use_file_extension = False
         bpy.ops.render.render(write_still=True)
